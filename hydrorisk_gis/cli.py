@@ -77,6 +77,19 @@ def cli():
     configure_command_logging()
 
 
+def usage_error_line(exc: click.UsageError) -> str:
+    """The one line of a command-line mistake, in the form of every user error.
+
+    ``hydrorisk: error: route: Invalid value for '--workers': must be an integer >= 1
+    (threads), got 0; e.g. --workers 2 (see 'hydrorisk route --help')``.
+    """
+    ctx = exc.ctx
+    where = ctx.command_path if ctx is not None else "hydrorisk"
+    command = f"{ctx.info_name}: " if ctx is not None and ctx.parent is not None else ""
+    message = " ".join(exc.format_message().split())  # click may wrap a long message
+    return f"hydrorisk: error: {command}{message} (see '{where} --help')"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
     try:
@@ -88,9 +101,8 @@ def main(argv: list[str] | None = None) -> int:
         click.echo("hydrorisk: aborted", err=True)
         return 130
     except click.UsageError as exc:
-        # one line, as for every user mistake
-        where = exc.ctx.command_path if exc.ctx is not None else "hydrorisk"
-        click.echo(f"{where}: error: {exc.format_message()} (see '{where} --help')", err=True)
+        # one line, as for every user mistake (a bad option value: commands/options.py's checks)
+        click.echo(usage_error_line(exc), err=True)
         return 2
     except click.ClickException as exc:
         exc.show()
