@@ -138,7 +138,7 @@ def test_selection_by_class_and_by_dimension(tmp_path):
         assert np.allclose(pts.z_m, plane_m(pts.x_m, pts.y_m), atol=1e-3)
     with pytest.raises(InvalidArgumentError, match=r"classification in \{9\} \(classes present: 5, 11\)"):
         read_scan_points([path], grid, classes="9")
-    with pytest.raises(InvalidArgumentError, match=r"label = 7 \(values of label present: 0, 1\)"):
+    with pytest.raises(InvalidArgumentError, match=r"label in \{7\} \(values of label present: 0, 1\)"):
         read_scan_points([path], grid, dimension="label=7")
     with pytest.raises(InvalidArgumentError, match="has no dimension 'lane'; it has X, Y, Z"):
         read_scan_points([path], grid, dimension="lane=1")

@@ -58,10 +58,12 @@ def _centrelines_for_ruts(grid, network=None, network_layer=None, polygons=None,
               help="3-D pavement scan: LAS/LAZ point cloud or GeoTIFF of heights (repeatable).")
 @click.option("--scan-crs", default=None,
               help="CRS of LAS/LAZ scans whose header has none (e.g. EPSG:28992). A header CRS takes precedence.")
-@click.option("--scan-classes", default=None,
-              help="Keep only these ASPRS classification codes, comma-separated (e.g. 11,2 = road, ground).")
-@click.option("--scan-dimension", default=None,
-              help="Keep only points whose extra dimension NAME equals VALUE (e.g. label=1).")
+@click.option("--scan-classes", multiple=True,
+              help="Keep only these ASPRS classification codes, comma-separated (e.g. 11,2 = road, ground); "
+                   "repeat to add codes.")
+@click.option("--scan-dimension", multiple=True,
+              help="Keep only points whose extra dimension NAME has one of the VALUEs: NAME=VALUE[,VALUE...] "
+                   "(e.g. label=1,9); repeat for more dimensions (a point must pass every one).")
 @click.option("--scan-statistic", default="median", show_default=True,
               help="Per-cell height statistic of scan points: median, or a percentile pNN (e.g. p10).")
 @click.option("--vertical-units", type=click.Choice(["m", "ft", "us-ft"]), default=None,
@@ -108,8 +110,8 @@ def command(dem_paths, scan_paths, scan_crs, scan_classes, scan_dimension, scan_
 
     ensure_writable_dir(outdir, what="output folder (-o)")
     summary = run_surface(
-        dem_paths=list(dem_paths), scan_paths=list(scan_paths), scan_crs=scan_crs, scan_classes=scan_classes,
-        scan_dimension=scan_dimension, scan_statistic=scan_statistic, vertical_units=vertical_units,
+        dem_paths=list(dem_paths), scan_paths=list(scan_paths), scan_crs=scan_crs, scan_classes=list(scan_classes),
+        scan_dimension=list(scan_dimension), scan_statistic=scan_statistic, vertical_units=vertical_units,
         scan_vertical_units=scan_vertical_units, grid_crs=grid_crs, resolution_m=resolution_m,
         extent_from=extent_from, buffer_m=buffer_m, bounds=bounds, fill_max_cells=fill_max_cells,
         mpd_raster=mpd_raster, default_mpd_mm=default_mpd_mm, network=network, network_layer=network_layer,

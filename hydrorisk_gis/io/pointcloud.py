@@ -9,8 +9,10 @@
 - Heights: multiplied by the vertical unit factor
   (:func:`hydrorisk_gis.io.crs.vertical_unit_factor`): a CRS in feet with no
   stated vertical unit is an error.
-- Selection: ASPRS classification codes and/or one extra dimension ``NAME=VALUE``;
-  an empty selection names the filter and the values that do occur.
+- Selection: ASPRS classification codes (``11,2``; a repeated option adds codes)
+  and/or extra-dimension filters ``NAME=VALUE[,VALUE...]`` (OR within a dimension,
+  AND across dimensions); an empty selection names the filter and the values that
+  do occur.
 - Reading is chunked (``chunk_size`` points at a time) and only points inside the
   grid are kept, so a big file costs memory only for its points on the grid.
 """
@@ -74,38 +76,66 @@ class ScanPoints:
         return int(self.x_m.size)
 
 
+def _flag_values(value) -> list[str]:
+    """The values of a repeatable option: None/"" -> [], a string -> [it], a list -> its items as text."""
+    if value is None:
+        return []
+    if isinstance(value, (list, tuple)):
+        return [str(v) for v in value if v is not None and str(v).strip() != ""]
+    return [str(value)] if str(value).strip() != "" else []
+
+
 def parse_classes(text) -> tuple[int, ...] | None:
-    """``"11,2"`` -> (11, 2); None/empty -> None. Codes must be integers 0–255."""
-    if text is None:
+    """ASPRS classification codes to keep: ``"11,2"`` -> (11, 2).
+
+    *text* is one option value or a list of them (a repeated ``--scan-classes``, a
+    config list); each value is comma-separated; the codes of all values are kept
+    (OR), in first-seen order without repeats. None/empty -> None (no filter).
+    Codes must be integers 0–255.
+    """
+    codes: list[int] = []
+    for item in _flag_values(text):
+        for part in item.replace(" ", "").split(","):
+            if not part:
+                continue
+            try:
+                codes.append(int(part))
+            except ValueError:
+                raise InvalidArgumentError(
+                    f"--scan-classes '{item}' must be comma-separated integers, e.g. 11,2") from None
+    if not codes:
         return None
-    if isinstance(text, (list, tuple)):
-        items = [str(t) for t in text]
-    else:
-        items = [t for t in str(text).replace(" ", "").split(",") if t]
-    if not items:
-        return None
-    try:
-        codes = tuple(int(t) for t in items)
-    except ValueError:
-        raise InvalidArgumentError(f"--scan-classes '{text}' must be comma-separated integers, e.g. 11,2") from None
     bad = [c for c in codes if not 0 <= c <= 255]
     if bad:
         raise InvalidArgumentError(f"--scan-classes code {bad[0]} is outside 0–255 (ASPRS classification codes)")
-    return codes
+    return tuple(dict.fromkeys(codes))
 
 
-def parse_dimension_filter(text) -> tuple[str, float] | None:
-    """``"label=1"`` -> ("label", 1.0); None -> None."""
-    if text is None or str(text).strip() == "":
-        return None
-    name, sep, value = str(text).partition("=")
-    name, value = name.strip(), value.strip()
-    if not sep or not name or not value:
-        raise InvalidArgumentError(f"--scan-dimension '{text}' must be NAME=VALUE, e.g. label=1")
-    try:
-        return name, float(value)
-    except ValueError:
-        raise InvalidArgumentError(f"--scan-dimension '{text}': value '{value}' is not a number") from None
+def parse_dimension_filters(text) -> dict[str, tuple[float, ...]] | None:
+    """Extra-dimension filters: ``"label=1,9"`` -> {"label": (1.0, 9.0)}.
+
+    *text* is one ``NAME=VALUE[,VALUE...]`` or a list of them (a repeated
+    ``--scan-dimension``, a config list). A point is kept when, for every NAME, its
+    value is one of that NAME's values: OR within a dimension, AND across dimensions;
+    a NAME given twice adds its values to the first. None/empty -> None (no filter).
+    """
+    filters: dict[str, list[float]] = {}
+    for item in _flag_values(text):
+        name, sep, values = item.partition("=")
+        name, values = name.strip(), values.strip()
+        if not sep or not name or not values:
+            raise InvalidArgumentError(f"--scan-dimension '{item}' must be NAME=VALUE[,VALUE...], e.g. label=1 "
+                                       "or label=1,9")
+        for value in (v.strip() for v in values.split(",")):
+            try:
+                number = float(value)
+            except ValueError:
+                raise InvalidArgumentError(f"--scan-dimension '{item}': value '{value}' is not a number; give "
+                                           "NAME=VALUE[,VALUE...], e.g. label=1,9") from None
+            filters.setdefault(name, [])
+            if number not in filters[name]:
+                filters[name].append(number)
+    return {name: tuple(v) for name, v in filters.items()} or None
 
 
 def _open_las(path: Path):
@@ -165,10 +195,13 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
         Working grid.
     crs : CRS or str, optional
         CRS of files whose header has none (``--scan-crs``).
-    classes : sequence of int or str, optional
-        ASPRS classification codes to keep (``"11,2"``).
-    dimension : (name, value) or str, optional
-        Keep points whose dimension *name* equals *value* (``"label=1"``).
+    classes : str or sequence of str/int, optional
+        ASPRS classification codes to keep (``"11,2"``, or a list of such values:
+        their union, :func:`parse_classes`).
+    dimension : str, sequence of str or dict, optional
+        Extra-dimension filters: ``"label=1,9"``, a list such as
+        ``["label=1,9", "lane=2"]`` (OR within a dimension, AND across,
+        :func:`parse_dimension_filters`) or a dict ``{name: values}``.
     vertical_units : {"m", "ft", "us-ft"}, optional
         Unit of the heights (``--scan-vertical-units``).
     chunk_size : int
@@ -190,8 +223,10 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     classes = parse_classes(classes)
-    if isinstance(dimension, str) or dimension is None:
-        dimension = parse_dimension_filter(dimension)
+    if isinstance(dimension, dict):
+        dimensions = {str(k): tuple(float(v) for v in np.atleast_1d(vals)) for k, vals in dimension.items()} or None
+    else:
+        dimensions = parse_dimension_filters(dimension)
     west, south, east, north = grid.bounds
     xs, ys, zs = [], [], []
     total_read = total_selected = 0
@@ -205,9 +240,10 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
             factor, unit_src = vertical_unit_factor(scan_crs, vertical_units, what=f"scan '{path.name}'",
                                                     option="--scan-vertical-units")
             dims = list(header.point_format.dimension_names)
-            if dimension is not None and dimension[0] not in dims:
+            missing = [name for name in (dimensions or {}) if name not in dims]
+            if missing:
                 raise InvalidArgumentError(
-                    f"--scan-dimension: scan '{path.name}' has no dimension '{dimension[0]}'; "
+                    f"--scan-dimension: scan '{path.name}' has no dimension '{missing[0]}'; "
                     f"it has {', '.join(dims)}"
                 )
             transformer = pyproj.Transformer.from_crs(horizontal_crs(scan_crs), to_pyproj(grid.crs), always_xy=True)
@@ -217,7 +253,7 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
             log.info("scan '%s': %d points, CRS %s (%s), heights %s", path, header.point_count, scan_crs.name,
                      source, unit_src)
             seen_classes: set[int] = set()
-            seen_dim: set = set()
+            seen_dim: dict[str, set] = {name: set() for name in (dimensions or {})}
             file_selected = 0
             xmin = ymin = np.inf
             xmax = ymax = -np.inf
@@ -230,11 +266,11 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
                     if len(seen_classes) <= 256:
                         seen_classes.update(int(v) for v in np.unique(cls))
                     keep &= np.isin(cls, classes)
-                if dimension is not None:
-                    values = np.asarray(chunk[dimension[0]])
-                    if len(seen_dim) <= SHOWN_VALUES:
-                        seen_dim.update(v.item() for v in np.unique(values)[: SHOWN_VALUES + 1])
-                    keep &= values == dimension[1]
+                for name, wanted in (dimensions or {}).items():  # AND across dimensions, OR within one
+                    values = np.asarray(chunk[name])
+                    if len(seen_dim[name]) <= SHOWN_VALUES:
+                        seen_dim[name].update(v.item() for v in np.unique(values)[: SHOWN_VALUES + 1])
+                    keep &= np.isin(values, wanted)
                 if not keep.any():
                     continue
                 file_selected += int(keep.sum())
@@ -247,14 +283,14 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
                     xs.append(np.asarray(x)[inside])
                     ys.append(np.asarray(y)[inside])
                     zs.append(z[inside])
-            if file_selected == 0 and (classes is not None or dimension is not None):
+            if file_selected == 0 and (classes is not None or dimensions is not None):
                 parts = []
                 if classes is not None:
                     parts.append(f"classification in {{{', '.join(map(str, classes))}}} "
                                  f"(classes present: {_describe_values(seen_classes)})")
-                if dimension is not None:
-                    parts.append(f"{dimension[0]} = {dimension[1]:g} "
-                                 f"(values of {dimension[0]} present: {_describe_values(seen_dim)})")
+                for name, wanted in (dimensions or {}).items():
+                    parts.append(f"{name} in {{{', '.join(f'{v:g}' for v in wanted)}}} "
+                                 f"(values of {name} present: {_describe_values(seen_dim[name])})")
                 raise InvalidArgumentError(
                     f"scan '{path.name}': no point matches the selection " + " and ".join(parts)
                     + "; change --scan-classes / --scan-dimension"

@@ -9,6 +9,13 @@ NETWORK_OPTIONS = {
 }
 
 
+def as_list(value):
+    """A config value that may be one item or a list (scan_classes, scan_dimension) as a list."""
+    if value is None or value == "":
+        return []
+    return list(value) if isinstance(value, list) else [value]
+
+
 rule surface:
     input:
         dem=DEM,
@@ -45,8 +52,8 @@ rule surface:
             x
             for x in (
                 opt("--scan-crs", config["surface"]["scan_crs"]),
-                opt("--scan-classes", config["surface"]["scan_classes"]),
-                opt("--scan-dimension", config["surface"]["scan_dimension"]),
+                repeat("--scan-classes", as_list(config["surface"]["scan_classes"])),
+                repeat("--scan-dimension", as_list(config["surface"]["scan_dimension"])),
                 opt("--scan-statistic", config["surface"]["scan_statistic"]),
                 opt("--vertical-units", config["surface"]["vertical_units"]),
                 opt("--scan-vertical-units", config["surface"]["scan_vertical_units"]),
