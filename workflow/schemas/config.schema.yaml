@@ -130,13 +130,15 @@ properties:
         default: null
         description: CRS of LAS/LAZ scans whose header has none.
       scan_classes:
-        type: [string, "null"]
+        type: [string, integer, array, "null"]
+        items: {type: integer, minimum: 0, maximum: 255}
         default: null
-        description: Keep only these ASPRS classification codes (comma-separated, e.g. "11,2").
+        description: Keep only these ASPRS classification codes, comma-separated ("11,2") or a list ([11, 2]).
       scan_dimension:
-        type: [string, "null"]
+        type: [string, array, "null"]
+        items: {type: string}
         default: null
-        description: Keep only points whose extra dimension NAME equals VALUE ("label=1").
+        description: Keep only points whose extra dimension NAME has one of the VALUEs ("label=1,9"); a list such as ["label=1,9", "lane=2"] filters on several dimensions (a point must pass every one).
       scan_statistic:
         type: string
         pattern: "^(median|p[0-9]{1,2})$"
