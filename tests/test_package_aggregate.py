@@ -40,7 +40,7 @@ def test_segment_statistics_match_brute_force_per_segment():
     pm = rng.normal(0.5, 0.2, shape)
     segments = _segments([1, 2, 3, 4, 5, 99], lane_aadt=[1000, 2000, np.nan, 500, 800, 100])
     out = segment_statistics(segments, segment_id_grid=seg, hr=hr, wft_mm_by_class={"light": wft_a, "heavy": wft_b},
-                             min_pm_g=pm, cell_area_m2=CELL ** 2, rank_by="hr_p95")
+                             min_pm_g=pm, cell_area_m2=CELL ** 2, rank_by="hr_cell_p95")
     for _, row in out.iterrows():
         cells = seg == row["segment_id"]
         if not cells.any():
@@ -50,14 +50,14 @@ def test_segment_statistics_match_brute_force_per_segment():
         assert row["pavement_area_m2"] == pytest.approx(cells.sum() * CELL ** 2)
         assert row["hr_mean"] == pytest.approx(hr[cells].mean(), rel=1e-12)
         assert row["hr_max"] == pytest.approx(hr[cells].max(), rel=1e-12)
-        assert row["hr_p95"] == pytest.approx(np.percentile(hr[cells], 95), rel=1e-12)
+        assert row["hr_cell_p95"] == pytest.approx(np.percentile(hr[cells], 95), rel=1e-12)
         assert row["wft_max_light_mm"] == pytest.approx(wft_a[cells].max())
         assert row["wft_max_heavy_mm"] == pytest.approx(wft_b[cells].max())
         assert row["min_pm_g"] == pytest.approx(pm[cells].min())
     # rank: 1 = largest p95, a permutation of 1..n over the segments that have cells
     ranked = out.dropna(subset=["rank"]).sort_values("rank")
     assert list(ranked["rank"]) == list(range(1, 6))
-    assert np.all(np.diff(ranked["hr_p95"].to_numpy()) <= 0)
+    assert np.all(np.diff(ranked["hr_cell_p95"].to_numpy()) <= 0)
 
 
 def test_exposures_are_lane_aadt_times_days_times_mean_risk():
@@ -199,7 +199,7 @@ def test_default_rank_follows_the_film_part_not_the_total():
     assert list(out["rank"]) == [2, 1]
     assert list(out["mechanism"]) == ["wet_grip", "film"]
     by_total = segment_statistics(_segments([1, 2]), segment_id_grid=seg, hr=wet + film, hr_parts=parts,
-                                  rank_by="hr_p95")
+                                  rank_by="hr_cell_p95")
     assert list(by_total["rank"]) == [1, 2]
     assert set(RANK_FIELDS) >= {"hr_film_p95", "hr_film_max", "hr_film_mean", "film_exposures_per_year"}
 

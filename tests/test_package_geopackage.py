@@ -133,7 +133,7 @@ def test_vector_layers_and_default_styles(packaged):
     # rank 1 is the lane section with the rut (lane 1, 20-30 m: segment 3), though the polished
     # patch's section (segment 5) has the largest total
     assert segments.loc[segments["rank"] == 1, "segment_id"].item() == 3
-    assert segments.loc[segments["hr_p95"].idxmax(), "segment_id"] == 5
+    assert segments.loc[segments["hr_cell_p95"].idxmax(), "segment_id"] == 5
     assert segments.loc[segments["segment_id"] == 5, "mechanism"].item() == "wet_grip"
     with sqlite3.connect(gpkg) as db:
         rows = db.execute("SELECT f_table_name, f_table_schema, f_geometry_column, useAsDefault, styleQML, styleSLD "

@@ -131,7 +131,7 @@ def test_small_grid_cog_is_valid_without_overviews(tmp_path):
 def _vectors(grid: GridSpec):
     x0, y0 = grid.transform.c, grid.transform.f
     segments = gpd.GeoDataFrame({"segment_id": [1, 2], "road_id": ["SR-1", "SR-1"], "lane_index": [1, 1],
-                                 "direction": [1, 1], "hr_p95": [0.001, 0.02], "hr_film_p95": [1e-4, 0.01]},
+                                 "direction": [1, 1], "hr_cell_p95": [0.001, 0.02], "hr_film_p95": [1e-4, 0.01]},
                                 geometry=[LineString([(x0 + 10, y0 - 80), (x0 + 100, y0 - 100)]),
                                           LineString([(x0 + 100, y0 - 100), (x0 + 200, y0 - 140)])], crs=grid.crs)
     hotspots = gpd.GeoDataFrame({"hotspot_id": [1], "rank": [1], "mechanism": ["film"], "area_m2": [25.0],

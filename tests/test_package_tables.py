@@ -247,7 +247,7 @@ def test_unit_suffix_conversions_are_the_exact_definitions():
         assert us[column].item() == frame[column].item()
     assert to_unit_system(frame, "si") is frame
     assert us_name("station_from_m") == ("station_from_ft", pytest.approx(1 / 0.3048))
-    assert us_name("hr_p95") is None and us_name("n_cells") is None
+    assert us_name("hr_cell_p95") is None and us_name("n_cells") is None
     assert UNIT_SYSTEMS == ("si", "us")
     from hydrorisk_gis.commands.package import _UNIT_SYSTEMS
 

@@ -60,7 +60,8 @@ def test_copied_geopackage_opens_styled_and_renders_in_qgis(qgis_ready, tmp_path
     assert hotspots["valid"] and hotspots["renderer"] == "categorizedSymbol" and hotspots["field"] == "mechanism"
     assert sorted(hotspots["values"]) == ["dry", "film", "wet_grip"]
     # field aliases with units come with the default style
-    assert report["vector_layers"]["segments"]["aliases"]["hr_p95"] == "H_R p95 (probability per pass)"
+    assert (report["vector_layers"]["segments"]["aliases"]["hr_cell_p95"]
+            == "H_R p95 over the section's cells (probability per pass)")
     assert (report["vector_layers"]["segments"]["aliases"]["hr_film_p95"]
             == "H_R film part, p95 (probability per pass)")
     assert report["vector_layers"]["segments"]["aliases"]["wft_max_heavy_mm"] == "max WFT heavy (mm)"
@@ -84,7 +85,7 @@ def test_checker_rejects_a_geopackage_without_styles(qgis_ready, tmp_path):
     import geopandas as gpd
     from shapely.geometry import LineString
 
-    gdf = gpd.GeoDataFrame({"hr_p95": [0.1, 0.2]}, geometry=[LineString([(0, 0), (10, 0)]),
+    gdf = gpd.GeoDataFrame({"hr_cell_p95": [0.1, 0.2]}, geometry=[LineString([(0, 0), (10, 0)]),
                                                              LineString([(0, 5), (10, 5)])], crs=26917)
     gdf.to_file(tmp_path / "plain.gpkg", layer="segments", driver="GPKG")
     report = run_qgis_check(tmp_path / "plain.gpkg", tmp_path / "png")

@@ -11,7 +11,7 @@ import click
 #: Segment columns --rank-by accepts (kept in step with hydrorisk_gis.ops.aggregate.RANK_FIELDS by a test;
 #: listed here so that the CLI does not import numpy and pandas at start-up).
 _RANK_FIELDS = ("hr_film_p95", "hr_film_max", "hr_film_mean", "film_exposures_per_year",
-                "hr_p95", "hr_max", "hr_mean", "exposures_per_year")
+                "hr_cell_p95", "hr_max", "hr_mean", "exposures_per_year")
 
 #: Default hotspot threshold (probability per pass, either part): one pass in a hundred.  Kept
 #: equal to hydrorisk_gis.ops.aggregate.DEFAULT_HOTSPOT_THRESHOLD by a test (not imported, as above).

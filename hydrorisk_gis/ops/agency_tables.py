@@ -64,7 +64,7 @@ _SEGMENT_INTERNAL = ("part", "part_index", "surface_code")
 #: Leading columns of the segments table, in order (the rest follow in layer order).
 _SEGMENT_LEAD = ("segment_id", "road_id", "direction", "lane_index", "station_from_m", "station_to_m", "length_m",
                  "lon_from_deg", "lat_from_deg", "lon_to_deg", "lat_to_deg", "rank", "hr_mean", "hr_dry_mean",
-                 "hr_wet_grip_mean", "hr_film_mean", "hr_film_p95", "hr_film_max", "hr_p95", "hr_max", "mechanism",
+                 "hr_wet_grip_mean", "hr_film_mean", "hr_film_p95", "hr_film_max", "hr_cell_p95", "hr_max", "mechanism",
                  "exposures_per_year", "film_exposures_per_year", "min_pm_g")
 
 #: Leading columns of the hotspots table, in order.

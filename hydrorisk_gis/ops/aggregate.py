@@ -68,7 +68,7 @@ DAYS_PER_YEAR = 365.0
 
 #: Columns that rank_by may name (the film part first: the default ranks by hydroplaning proper).
 RANK_FIELDS = ("hr_film_p95", "hr_film_max", "hr_film_mean", "film_exposures_per_year",
-               "hr_p95", "hr_max", "hr_mean", "exposures_per_year")
+               "hr_cell_p95", "hr_max", "hr_mean", "exposures_per_year")
 
 #: What hotspots may be built on: the film part of H_R or the total.
 HOTSPOT_PARTS = ("film", "total")
@@ -160,14 +160,14 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
     rank_by : str
         One of :data:`RANK_FIELDS`: the column the rank is taken from (descending;
         rank 1 = worst).  Ties are broken by the maximum of the same quantity
-        (``hr_film_max`` for film columns, ``hr_max`` otherwise), then by ``hr_p95``,
+        (``hr_film_max`` for film columns, ``hr_max`` otherwise), then by ``hr_cell_p95``,
         then by ``segment_id``.  Sections without cells get no rank.
 
     Returns
     -------
     geopandas.GeoDataFrame
         One row per section, in the input order, with the added columns
-        ``n_cells``, ``pavement_area_m2``, ``hr_mean``, ``hr_max``, ``hr_p95``
+        ``n_cells``, ``pavement_area_m2``, ``hr_mean``, ``hr_max``, ``hr_cell_p95``
         (linear-interpolated 95th percentile, as ``numpy.percentile``), with
         *hr_parts* ``hr_dry_mean``, ``hr_wet_grip_mean``, ``hr_film_mean`` (they add
         up to ``hr_mean``), ``hr_film_max``, ``hr_film_p95`` and ``mechanism``
@@ -190,7 +190,7 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
     parts = _check_parts(hr_parts, shape)
     if parts is None and "film" in rank_by:
         raise InvalidArgumentError(f"rank_by {rank_by!r} needs the film part of H_R (hr_parts), which was not given; "
-                                   "rank by hr_p95, hr_max, hr_mean or exposures_per_year instead")
+                                   "rank by hr_cell_p95, hr_max, hr_mean or exposures_per_year instead")
     wft_mm_by_class = dict(wft_mm_by_class or {})
     for name, grid in wft_mm_by_class.items():
         _require_shape(f"wft_{name}", grid, shape)
@@ -210,7 +210,7 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
         "n_cells": grouped["hr"].size(),
         "hr_mean": grouped["hr"].mean(),
         "hr_max": grouped["hr"].max(),
-        "hr_p95": grouped["hr"].quantile(0.95, interpolation="linear"),
+        "hr_cell_p95": grouped["hr"].quantile(0.95, interpolation="linear"),
     })
     if parts is not None:
         for m in MECHANISMS:
@@ -242,7 +242,7 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
 
     key = out[rank_by].to_numpy(dtype=np.float64)
     tie = out["hr_film_max" if "film" in rank_by else "hr_max"].to_numpy(dtype=np.float64)
-    tie2 = out["hr_p95"].to_numpy(dtype=np.float64)
+    tie2 = out["hr_cell_p95"].to_numpy(dtype=np.float64)
     has = np.isfinite(key)
     order = np.lexsort((ids.to_numpy()[has], -np.nan_to_num(tie2[has], nan=-np.inf),
                         -np.nan_to_num(tie[has], nan=-np.inf), -key[has]))

@@ -672,7 +672,7 @@ properties:
         description: Smallest hotspot kept (m2).
       rank_by:
         type: string
-        enum: [hr_film_p95, hr_film_max, hr_film_mean, film_exposures_per_year, hr_p95, hr_max, hr_mean,
+        enum: [hr_film_p95, hr_film_max, hr_film_mean, film_exposures_per_year, hr_cell_p95, hr_max, hr_mean,
                exposures_per_year]
         default: hr_film_p95
         description: >-
