@@ -6,15 +6,17 @@ import time
 
 import click
 
+from hydrorisk_gis.commands import options
+
 
 @click.command(name="calibrate")
 @click.argument("run_dir", type=click.Path(file_okay=False))
 @click.option("--crashes", "crash_path", required=True, type=click.Path(dir_okay=False),
               help="Crash points: GeoPackage/Shapefile/GeoJSON (any CRS), or CSV with x,y (run CRS) or lon,lat.")
-@click.option("--years", required=True, type=float, help="Length of the crash record (years).")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="calibration.json")
+@options.record_years("Length of the crash record (years).")
+@options.output("calibration.json")
 @click.option("--layer", default=None, help="Layer of the crash file (default: its only/first layer).")
-@click.option("--xy-crs", default=None, help="CRS of a CSV's x/y columns (default: the run's).")
+@options.crs("--xy-crs", help="CRS of a CSV's x/y columns (default: the run's).")
 @click.option("--date-column", default="date", show_default=True, help="Column with the crash date.")
 @click.option("--wet-column", default="wet", show_default=True,
               help="Column with the wet flag (1/0, true/false, yes/no, wet/dry).")
@@ -47,14 +49,11 @@ def command(run_dir, crash_path, years, output, layer, xy_crs, date_column, wet_
     (estimate, 95 % profile-likelihood interval ci95, Wald se), the deviance, the
     Pearson dispersion and the seed's (0.2, -5) beside them (docs/calibration.md).
     """
-    from hydrorisk_gis.errors import InvalidArgumentError
     from hydrorisk_gis.io.atomic import check_writable
     from hydrorisk_gis.ops.calibrate_run import calibrate_run
 
     t0 = time.perf_counter()
     check_writable(output, plot, config_out, fleet_out, groups_out)
-    if not (years > 0):
-        raise InvalidArgumentError(f"--years must be > 0 (length of the crash record), got {years}")
     values = [v.strip() for v in wet_values.split(",") if v.strip()] if wet_values else None
     out = calibrate_run(run_dir, crash_path, years=years, output=output, part=part, scenario=scenario,
                         group_by=group_by, baseline=baseline, tolerance_m=snap_tolerance_m, layer=layer,

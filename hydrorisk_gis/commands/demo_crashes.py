@@ -4,18 +4,20 @@ from __future__ import annotations
 
 import click
 
+from hydrorisk_gis.commands import options
+
 from hydrorisk_gis.demo.crashes import RECORD_YEARS, SEED, TRUE_ALPHA_G, TRUE_BETA, TRUE_SCALE
 
 
 @click.command(name="demo-crashes")
 @click.argument("run_dir", type=click.Path(file_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="crashes.gpkg (+ .json truth)")
-@click.option("--alpha", type=float, default=TRUE_ALPHA_G, show_default=True, help="True alpha (g).")
-@click.option("--beta", type=float, default=TRUE_BETA, show_default=True, help="True beta (1/g).")
-@click.option("--scale", type=float, default=TRUE_SCALE, show_default=True,
-              help="True crashes per hydroplaning exposure.")
-@click.option("--years", type=float, default=RECORD_YEARS, show_default=True, help="Length of the record (years).")
-@click.option("--seed", type=int, default=SEED, show_default=True, help="Random seed.")
+@options.output("crashes.gpkg (+ .json truth)")
+@options.alpha_g(TRUE_ALPHA_G, "True alpha (g).")
+@options.beta_1_g(TRUE_BETA, "True beta (1/g).")
+@click.option("--scale", type=options.POSITIVE, default=TRUE_SCALE, show_default=True,
+              help="True crashes per hydroplaning exposure (> 0).")
+@options.record_years("Length of the record (years).", default=RECORD_YEARS)
+@options.seed(SEED, "Random seed.")
 def command(run_dir, output, alpha, beta, scale, years, seed):
     """Draw synthetic wet crashes on RUN_DIR's sections from the model at a stated truth.
 

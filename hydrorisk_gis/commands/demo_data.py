@@ -6,15 +6,16 @@ import logging
 
 import click
 
+from hydrorisk_gis.commands import options
+
 
 @click.command(name="demo-data")
 @click.argument("outdir", type=click.Path(file_okay=False, writable=True))
 @click.option("--length-m", type=float, default=600.0, show_default=True,
               help="Corridor length in metres; the 600 m tangent-curve-tangent unit repeats "
                    "(mirrored) to cover it, for benchmarks (50 m to 100 km).")
-@click.option("--seed", type=int, default=1, show_default=True,
-              help="Seed of the terrain, rut, texture and noise fields; the same seed and "
-                   "length give byte-identical files.")
+@options.seed(1, "Seed of the terrain, rut, texture and noise fields; the same seed and "
+                "length give byte-identical files.")
 @click.option("-v", "--verbose", is_flag=True, help="Log progress.")
 def command(outdir, length_m, seed, verbose):
     """Write the demo site into OUTDIR.

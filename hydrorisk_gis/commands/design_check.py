@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import click
 
+from hydrorisk_gis.commands import options
+
 
 @click.command(name="design-check")
 @click.argument("work", type=click.Path(file_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="design_check.csv to write (one row per road section).")
+@options.output("design_check.csv to write (one row per road section).")
 @click.option("--intensity-mm-h", type=float, default=101.6, show_default=True,
               help="Design rainfall intensity (mm/h); default 4 in/h, the top of FDOT's 0-4 in/h range.")
 @click.option("--design-speed-margin-kmh", type=float, default=0.0, show_default=True,
@@ -24,8 +25,7 @@ import click
               help="fdot: FDOT's MTD for PCC/DGAC/OGAC sections, measured ETD otherwise; measured: ETD everywhere.")
 @click.option("--include-ponding/--no-ponding", default=False, show_default=True,
               help="Add the routing's depression depth (ruts) to Gallaway's film (not FDOT practice).")
-@click.option("--vp-model", type=click.Choice(["pavdrn", "pavdrn_tire", "gallaway", "nasa"]), default="pavdrn",
-              show_default=True, help="Hydroplaning-speed model (FDOT: pavdrn, PAVDRN's 24 psi standard tire).")
+@options.vp_model("pavdrn", "Hydroplaning-speed model (FDOT: pavdrn, PAVDRN's 24 psi standard tire).")
 @click.option("--risk", "risk_path", type=click.Path(dir_okay=False), default=None,
               help="risk.tif to put beside the check (default WORK/risk.tif when it exists).")
 def command(work, output, intensity_mm_h, design_speed_margin_kmh, wet_speed_reduction_kmh, texture,

@@ -6,14 +6,14 @@ import time
 
 import click
 
+from hydrorisk_gis.commands import options
+
 
 @click.command(name="fleet")
 @click.argument("table", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="fleet.json")
-@click.option("--alpha", type=float, default=0.2, show_default=True,
-              help="H_P's alpha (PM in g at H_P = 1/2) for classes without one.")
-@click.option("--beta", type=float, default=-5.0, show_default=True,
-              help="H_P's beta (slope dH_P/dPM at PM = alpha, 1/g, < 0) for classes without one.")
+@options.output("fleet.json")
+@options.alpha_g(0.2, "H_P's alpha (PM in g at H_P = 1/2, > 0) for classes without one.")
+@options.beta_1_g(-5.0, "H_P's beta (slope dH_P/dPM at PM = alpha, 1/g, < 0) for classes without one.")
 def command(table, output, alpha, beta):
     """Validate the fleet TABLE (CSV of vehicle/tire classes) and write OUTPUT.
 
@@ -24,17 +24,12 @@ def command(table, output, alpha, beta):
     footprint_aspect_ratio (width/length, horne_far only) (optional).
     Shares must sum to 1. Errors name the row, class and column.
     """
-    from hydrorisk_gis.errors import InvalidArgumentError
     from hydrorisk_gis.ops.fleet import read_fleet, write_fleet_json
 
     t0 = time.perf_counter()
     from hydrorisk_gis.io.atomic import check_writable
 
     check_writable(output)
-    if not alpha > 0:
-        raise InvalidArgumentError(f"--alpha must be > 0 (PM in g at H_P = 1/2), got {alpha}")
-    if not beta < 0:
-        raise InvalidArgumentError(f"--beta must be < 0 (slope of H_P at PM = alpha), got {beta}")
     fleet = read_fleet(table, default_alpha=alpha, default_beta=beta)
     write_fleet_json(fleet, output)
     names = ", ".join(f"{c['name']} {c['share']:.3g} ({c['tire_type']})" for c in fleet["classes"])

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import click
 
+from hydrorisk_gis.commands import options
+
 
 @click.command(name="mannings-n")
 @click.argument("operating", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False),
-              help="mannings_n.tif to write (Float32, band mannings_n, s/m^(1/3)), on OPERATING's grid.")
+@options.output("mannings_n.tif to write (Float32, band mannings_n, s/m^(1/3)), on OPERATING's grid.")
 @click.option("--surface-type", "surface_types", multiple=True, metavar="CODE:N[:NAME]",
               help="Manning n of a surface code, e.g. 1:0.0327:DGAC. Repeatable. N may be 'default' to take "
                    "the FDOT default of NAME (PCC 0.031, DGAC 0.0327, OGAC 0.0355; SMA 0.0341 and CHIPSEAL "

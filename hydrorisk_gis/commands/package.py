@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import click
 
+from hydrorisk_gis.commands import options
+
 #: Segment columns --rank-by accepts (kept in step with hydrorisk_gis.ops.aggregate.RANK_FIELDS by a test;
 #: listed here so that the CLI does not import numpy and pandas at start-up).
 _RANK_FIELDS = ("hr_film_p95", "hr_film_max", "hr_film_mean", "film_exposures_per_year",
@@ -34,7 +36,7 @@ def __getattr__(name):
 @click.command(name="package")
 @click.option("--work", "work", required=True, type=click.Path(file_okay=False),
               help="Work folder with risk.tif, wft/, operating.tif, segments.gpkg, rain_classes.json, fleet.json.")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="risk.gpkg to write.")
+@options.output("risk.gpkg to write.")
 @click.option("--rasters-dir", type=click.Path(file_okay=False), default=None,
               help="Folder of the Cloud-Optimized GeoTIFFs + .qml (default: rasters/ beside the output).")
 @click.option("--tables-dir", type=click.Path(file_okay=False), default=None,
