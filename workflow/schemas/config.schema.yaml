@@ -753,6 +753,61 @@ properties:
         default: false
         description: Add a baseline rate of wet crashes per wet pass that the map does not explain.
 
+  split:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: >-
+      Statewide runs (docs/workflow.md, "Statewide"): cut the network into parts, each run on
+      the grid of its own pavement plus buffer_m under results/<region>/parts/<part>/, then
+      merged into results/<region>/risk.gpkg and raster mosaics. Give at most one of max_km,
+      attribute, aoi; none = one run on the whole network (the layout of results/<region>/ as
+      without split).
+    properties:
+      max_km:
+        type: [number, "null"]
+        exclusiveMinimum: 0
+        maximum: 100000
+        default: null
+        description: >-
+          Largest part (km of centreline): whole features in route order (road_id, then
+          begin_station), a new part at a change of road; a feature longer than max_km is a
+          part alone.
+      attribute:
+        type: [string, "null"]
+        default: null
+        description: A column of the network whose values name the parts (county, district, route).
+      aoi:
+        type: [string, "null"]
+        default: null
+        description: A polygon layer (GeoPackage, Shapefile); one part per polygon, a feature to the polygon holding its midpoint.
+      aoi_layer:
+        type: [string, "null"]
+        default: null
+        description: Layer of the AOI file (default its first).
+      aoi_name_field:
+        type: [string, "null"]
+        default: null
+        description: Column of the AOI polygons naming the parts (default aoi1, aoi2, ...).
+      buffer_m:
+        type: number
+        minimum: 0
+        maximum: 5000
+        default: 50
+        description: >-
+          Other parts' centrelines within this distance of a part's own are run with it, so that
+          the water reaching its pavement from theirs is there (a part's grid adds grid.buffer_m
+          beyond them). 50 m covers the longest sheet-flow path on pavement, W x G/C along the
+          road for 11 m of lanes, a 6 % grade and a 1.5 % cross-slope (44 m); the merge keeps of
+          each part only what lies nearer its own centrelines.
+      gpkg_raster_max_cells:
+        type: integer
+        minimum: 0
+        default: 100000000
+        description: >-
+          The merged risk.gpkg stores its raster tables when the region's grid has at most
+          this many cells; above it only the mosaics rasters/<name>.vrt hold the rasters.
+
   threads:
     type: object
     default: {}
