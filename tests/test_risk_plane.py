@@ -51,19 +51,22 @@ MECHANISM = {"dry": "dry", "light": "wet_grip", "heavy": "film"}  # WFT 0 and 0.
 
 
 def _write(path, bands: dict, dtype="float32"):
-    with rasterio.open(path, "w", driver="GTiff", width=NCOL, height=NROW, count=len(bands), dtype=dtype,
+    nrow, ncol = np.shape(next(iter(bands.values())))
+    with rasterio.open(path, "w", driver="GTiff", width=ncol, height=nrow, count=len(bands), dtype=dtype,
                        crs=CRS_UTM, transform=TRANSFORM, nodata=np.nan) as dst:
         for i, (name, arr) in enumerate(bands.items(), start=1):
             dst.write(np.asarray(arr, dtype=dtype), i)
             dst.set_band_description(i, name)
 
 
-def _site(tmp_path, *, heading=(1.0, 0.0), curvature=1 / 150, fleet=FLEET, p_w=P_W, classes=("light", "heavy")):
-    cols, rows = np.meshgrid(np.arange(NCOL), np.arange(NROW))
+def _site(tmp_path, *, heading=(1.0, 0.0), curvature=1 / 150, fleet=FLEET, p_w=P_W, classes=("light", "heavy"),
+          nrow=NROW):
+    """Write the plane's rasters; *curvature* is a number or one value per row (shape (nrow, 1))."""
+    cols, rows = np.meshgrid(np.arange(NCOL), np.arange(nrow))
     x = (cols + 0.5) * RES
     y = -(rows + 0.5) * RES  # north-up: y decreases with the row
     _write(tmp_path / "surface.tif", {"z_m": 10.0 + GX * x + GY * y}, dtype="float64")
-    full = lambda v: np.full((NROW, NCOL), v)  # noqa: E731
+    full = lambda v: np.full((nrow, NCOL), v)  # noqa: E731
     _write(tmp_path / "operating.tif", {
         "heading_x": full(heading[0]), "heading_y": full(heading[1]), "curvature_1_m": full(curvature),
         "speed_kmh": full(SPEED_KMH), "lane_index": full(1), "direction": full(1), "segment_id": full(1),
@@ -77,7 +80,7 @@ def _site(tmp_path, *, heading=(1.0, 0.0), curvature=1 / 150, fleet=FLEET, p_w=P
     (tmp_path / "fleet.csv").write_text("\n".join(lines) + "\n")
 
 
-def _run(tmp_path, classes=("light", "heavy"), extra=()):
+def _run(tmp_path, classes=("light", "heavy"), extra=(), risk_extra=()):
     assert main(["fleet", str(tmp_path / "fleet.csv"), "-o", str(tmp_path / "fleet.json")]) == 0
     args = ["potential", "--operating", str(tmp_path / "operating.tif"), "--surface", str(tmp_path / "surface.tif"),
             "--mpd", str(tmp_path / "mpd_mm.tif"), "--fleet", str(tmp_path / "fleet.json"),
@@ -92,7 +95,7 @@ def _run(tmp_path, classes=("light", "heavy"), extra=()):
         return rc
     return main(["risk", "--potential", str(tmp_path / "potential.tif"), "--rain-classes",
                  str(tmp_path / "rain_classes.tif"), "-o", str(tmp_path / "risk.tif"),
-                 "--json", str(tmp_path / "risk.json"), "--block-rows", "7"])
+                 "--json", str(tmp_path / "risk.json"), "--block-rows", "7", *risk_extra])
 
 
 # --- hand formulas ------------------------------------------------------------------------
@@ -117,8 +120,14 @@ def friction(v_kmh, wft_mm, vp_kmh, dry):
 
 
 def brute_pm(x0, y0, a, b):
-    t = np.linspace(0, 2 * np.pi, 2_000_001)
-    d = np.min(np.hypot(a * np.cos(t) - abs(x0), b * np.sin(t) - abs(y0)))
+    """Signed distance from (x0, y0) to the ellipse (a, b) by sampling it: every 3e-4 rad round the
+    whole ellipse, then every 6e-8 rad within two samples of the nearest one."""
+    def nearest(t):
+        d = np.hypot(a * np.cos(t) - abs(x0), b * np.sin(t) - abs(y0))
+        return t[np.argmin(d)], d.min()
+
+    t0, _ = nearest(np.linspace(0, 2 * np.pi, 20_001))
+    _, d = nearest(np.linspace(t0 - 2 * np.pi / 10_000, t0 + 2 * np.pi / 10_000, 20_001))
     return d if (x0 / a) ** 2 + (y0 / b) ** 2 < 1 else -d
 
 
@@ -248,14 +257,32 @@ def test_unknown_surface_code_and_grid_mismatch(tmp_path, capsys):
 
 
 def test_workers_and_blocks_do_not_change_numbers(tmp_path):
-    _site(tmp_path, curvature=1 / 100)
-    assert _run(tmp_path) == 0
-    with rasterio.open(tmp_path / "potential.tif") as src:
-        one = src.read()
-    assert _run(tmp_path, extra=("--workers", "2", "--block-rows", "3")) == 0
-    with rasterio.open(tmp_path / "potential.tif") as src:
-        two = src.read()
-    np.testing.assert_array_equal(one, two)
+    # 100 rows: potential and risk cut the grid into row blocks of a multiple of 16 rows (a strip of
+    # potential.tif), so 16-row blocks are 7 blocks (the last of 4 rows), 48-row blocks 3 (the last of 4)
+    # and 256 rows one block. The curvature changes with the row (R = 80 m .. 476 m), so a block read or
+    # written at the wrong rows, a short last block dropped or a block out of order changes the numbers;
+    # the rows on either side of each block edge are also checked against the hand formulas.
+    nrow = 100
+    radius_m = 80.0 + 4.0 * np.arange(nrow)
+    _site(tmp_path, curvature=(1.0 / radius_m)[:, None], nrow=nrow)
+    runs = {}
+    for potential_rows, risk_rows, workers in [(256, 256, 1), (16, 16, 1), (48, 32, 2), (16, 48, 2)]:
+        assert _run(tmp_path, extra=("--workers", str(workers), "--block-rows", str(potential_rows)),
+                    risk_extra=("--block-rows", str(risk_rows))) == 0
+        with rasterio.open(tmp_path / "potential.tif") as src:
+            potential = src.read()
+        with rasterio.open(tmp_path / "risk.tif") as src:
+            risk = src.read()
+        runs[(potential_rows, risk_rows, workers)] = potential, risk
+    (one_potential, one_risk), *others = runs.values()
+    hr = one_risk[0].astype(float)
+    for row in (0, 15, 16, 47, 48, 96, nrow - 1):  # by hand; every other run must equal this one
+        hand, _ = expected(-0.01, 0.03, 1.0 / radius_m[row])
+        np.testing.assert_allclose(hr[row], hand["cornering"], rtol=2e-5, atol=1e-9, err_msg=f"row {row}")
+    assert np.ptp(hr) > 0.01  # the rows really differ
+    for potential, risk in others:
+        np.testing.assert_array_equal(potential, one_potential)
+        np.testing.assert_array_equal(risk, one_risk)
 
 
 def test_a_class_with_a_friction_table_uses_it_without_eta(tmp_path):
