@@ -258,11 +258,36 @@ def test_rerun_gives_identical_bytes(site, reference, tmp_path):
                                           _without_timing(json.loads((got / n).read_text())), 0.0)] == []
 
 
-@pytest.mark.xfail(strict=True, reason="summary sums (risk.json means, the WFT report's storage_m3, routing.tif's "
-                   "outflow_area_m2 tag) are added block by block / tile by tile, so their last bits follow "
-                   "--block-rows / --tile-size; the rasters themselves are bit-identical (docs/reliability.md)")
-def test_summary_sums_are_bit_identical_whatever_the_blocks(reference, tiled_runs):
-    assert compare_outputs(reference, tiled_runs(TILINGS[0]), float_rel=0.0) == []
+@pytest.mark.parametrize("tiling", TILINGS, ids=lambda t: "tile%d-workers%d-rows%d" % t)
+def test_summary_sums_are_bit_identical_whatever_the_blocks(reference, tiled_runs, tiling):
+    """risk.json's means, the WFT reports' storage_m3 / outflow_volume_m3 / mass_balance_error
+    and routing.tif's outflow_area_m2 tag are exact sums (kernels.sums): the same float
+    whatever the tiles, workers and row blocks."""
+    assert compare_outputs(reference, tiled_runs(tiling), float_rel=0.0) == []
+
+
+def test_exact_sum_is_math_fsum_whatever_the_partition():
+    """kernels.sums.ExactSum against Python's correctly rounded math.fsum (the peer), over
+    random partitions and orders of values spanning 600 decades, with subnormals, signed
+    zeros, NaN (skipped) and cancellations where a plain sum loses every digit."""
+    from hydrorisk_gis.kernels.sums import ExactSum, exact_sum
+
+    rng = np.random.default_rng(12)
+    for _ in range(20):
+        x = rng.standard_normal(3000) * 10.0 ** rng.integers(-300, 300, 3000)
+        x[:5] = [5e-324, -5e-324, 2.5e-310, -0.0, 0.0]
+        x = np.concatenate([x, -x[:1000], [1e16, 1.0, -1e16]])  # cancellations
+        want = math.fsum(x)
+        cuts = np.sort(rng.choice(np.arange(1, x.size), size=7, replace=False))
+        total = ExactSum()
+        parts = np.split(rng.permutation(x), cuts)
+        for k in rng.permutation(len(parts)):
+            total += ExactSum().add(np.append(parts[k], np.nan))
+        assert total.value == want == exact_sum(x)
+        assert total.count == x.size
+    assert exact_sum([1e16, 1.0, -1e16]) == 1.0 and sum([1e16, 1.0, -1e16]) == 0.0
+    assert exact_sum([]) == 0.0 and exact_sum([np.inf, 1.0]) == np.inf and np.isnan(exact_sum([np.inf, -np.inf]))
+    assert exact_sum([1e308, 1e308, -1e308]) == 1e308  # no intermediate overflow (math.fsum raises here)
 
 
 # ----------------------------------------------------------------------------- GeoPackage

@@ -71,6 +71,7 @@ import numba as nb
 import numpy as np
 
 from hydrorisk_gis.kernels.fill import NEIGHBOUR_DC, NEIGHBOUR_DR, UNREACHED
+from hydrorisk_gis.kernels.sums import exact_sum
 
 FACET_CARD = np.array([0, 2, 2, 4, 4, 6, 6, 0], dtype=np.int64)
 FACET_DIAG = np.array([1, 1, 3, 3, 5, 5, 7, 7], dtype=np.int64)
@@ -302,10 +303,12 @@ def accumulate_tile(facet_ext, p_diag_ext, slope_ext, filled_ext, halo_area_ext,
     -------
     area_m2, length_m, path_m, drop_m : ndarrays (h, w) float64
         U, L, P, D of the tile's cells (NaN outside).
-    outflow_area_m2 : float
-        Upslope area leaving the domain from this tile's cells (free outfall).
-    sink_area_m2 : float
-        Upslope area ending in SINK cells (0 on converged input).
+    outflow_area_m2 : ndarray (h, w) float64
+        Per cell, the upslope area it sends out of the domain (free outfall; 0 on other
+        cells).  Per cell, not a tile total, so that the domain's total
+        (:func:`hydrorisk_gis.kernels.sums.exact_sum`) does not follow the tiling.
+    sink_area_m2 : ndarray (h, w) float64
+        Per cell, the upslope area ending in it when it is a SINK (0 on converged input).
     outfall_slope : ndarray (h, w) float64
         On OUTFALL cells (an edge cell without a downslope neighbour, whose water
         leaves the domain), the share-weighted mean D∞ slope of its donors — the
@@ -323,6 +326,8 @@ def accumulate_tile(facet_ext, p_diag_ext, slope_ext, filled_ext, halo_area_ext,
     indeg = np.zeros((hh, ww), dtype=np.int32)
     queue = np.empty(h * w, dtype=np.int64)
     inflow_slope = np.full((h, w), np.nan)
+    outflow = np.zeros((h, w))
+    sink = np.zeros((h, w))
     tail = 0
     for r in range(1, h + 1):
         for c in range(1, w + 1):
@@ -349,8 +354,6 @@ def accumulate_tile(facet_ext, p_diag_ext, slope_ext, filled_ext, halo_area_ext,
                 queue[tail] = r * ww + c
                 tail += 1
     head = 0
-    outflow = 0.0
-    sink = 0.0
     while head < tail:
         idx = queue[head]
         head += 1
@@ -428,11 +431,11 @@ def accumulate_tile(facet_ext, p_diag_ext, slope_ext, filled_ext, halo_area_ext,
         path[r, c] = best_p
         drop[r, c] = best_d
         if f == OUTFALL:
-            outflow += u
+            outflow[r - 1, c - 1] += u
             inflow_slope[r - 1, c - 1] = slope_in / share_in if share_in > 0.0 else 0.0
             continue
         if f == SINK:
-            sink += u
+            sink[r - 1, c - 1] += u
             continue
         for k in range(8):
             share = _share_to(f, pd, k)
@@ -441,7 +444,7 @@ def accumulate_tile(facet_ext, p_diag_ext, slope_ext, filled_ext, halo_area_ext,
             rr = r + NEIGHBOUR_DR[k]
             cc = c + NEIGHBOUR_DC[k]
             if facet_ext[rr, cc] == OUTSIDE:
-                outflow += share * u
+                outflow[r - 1, c - 1] += share * u
             elif 1 <= rr <= h and 1 <= cc <= w:
                 indeg[rr, cc] -= 1
                 if indeg[rr, cc] == 0:
@@ -511,7 +514,7 @@ def flow_accumulation(filled_z_m: np.ndarray, directions: dict[str, np.ndarray],
     slope = np.where(facet == OUTFALL, outfall_slope, directions["slope"])
     return {"sca_m": sca, "upslope_area_m2": area, "flowpath_length_m": length, "slope": slope,
             "flowpath_mean_slope": mean_path_slope(path, drop, slope),
-            "outflow_area_m2": float(outflow), "sink_area_m2": float(sink)}
+            "outflow_area_m2": exact_sum(outflow), "sink_area_m2": exact_sum(sink)}
 
 
 def mean_path_slope(path_m: np.ndarray, drop_m: np.ndarray, local_slope: np.ndarray) -> np.ndarray:

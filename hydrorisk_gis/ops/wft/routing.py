@@ -21,7 +21,6 @@ tile perimeters):
 from __future__ import annotations
 
 import logging
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +32,7 @@ from hydrorisk_gis.errors import DataFileError, InvalidArgumentError
 from hydrorisk_gis.io.rasters import GridSpec, open_raster, require_same_grid
 from hydrorisk_gis.io.windows import WindowWriter, read_window_bands
 from hydrorisk_gis.kernels import dinf, fill, sheetflow
+from hydrorisk_gis.kernels.sums import ExactSum
 from hydrorisk_gis.ops.tiling import (DEFAULT_TILE_SIZE, PerimeterStore, Scratch, Tile, TileGrid, map_tiles,
                                       relax_to_fixed_point, run_tile_dag)
 from hydrorisk_gis.ops.wft.options import GDAL_CACHE_MB, SurfaceInput, WftJob
@@ -242,7 +242,7 @@ def _route(surface: SurfaceInput, grid: TileGrid, dx: float, scratch: Scratch, *
     lap("directions")
     # pass 4: accumulation over the tile DAG
     stores = {k: PerimeterStore(grid, np.float64, unknown=0.0, outside=0.0) for k in ("U", "L", "P", "D")}
-    tile_outflow: dict[int, tuple[float, float]] = {}
+    tile_outflow: dict[int, tuple[ExactSum, ExactSum, int]] = {}
 
     def solve_acc(t: Tile) -> bool:
         facet_ext = ext_read(facet_arr, t, dinf.OUTSIDE)
@@ -258,7 +258,7 @@ def _route(surface: SurfaceInput, grid: TileGrid, dx: float, scratch: Scratch, *
         slope = np.where(facet == dinf.OUTFALL, outfall_slope, s_ext[1:-1, 1:-1])
         bounded, binds = sheetflow.bounded_slope(np.where(domain, slope, np.nan), min_slope=min_slope)
         binds &= domain
-        tile_outflow[grid.index(t)] = (outflow, sink, int(np.count_nonzero(binds)))
+        tile_outflow[grid.index(t)] = (ExactSum().add(outflow), ExactSum().add(sink), int(np.count_nonzero(binds)))
         out["slope"].write(t.r0, t.c0, np.where(domain, bounded, np.nan))
         out["min_slope_flag"].write(t.r0, t.c0, np.where(domain, binds.astype(np.float64), np.nan))
         sca = dinf.specific_area(area, p_ext[1:-1, 1:-1], facet, dx)
@@ -274,8 +274,12 @@ def _route(surface: SurfaceInput, grid: TileGrid, dx: float, scratch: Scratch, *
 
     solves["accumulation"] = run_tile_dag(grid, edges, solve_acc, workers=workers)
     lap("accumulation")
-    outflow = math.fsum(tile_outflow[k][0] for k in sorted(tile_outflow))
-    sink = math.fsum(tile_outflow[k][1] for k in sorted(tile_outflow))
+    # exact sums of the per-cell areas: the totals do not follow --tile-size (kernels.sums)
+    outflow_sum, sink_sum = ExactSum(), ExactSum()
+    for k in sorted(tile_outflow):
+        outflow_sum += tile_outflow[k][0]
+        sink_sum += tile_outflow[k][1]
+    outflow, sink = outflow_sum.value, sink_sum.value
     flagged = sum(tile_outflow[k][2] for k in tile_outflow)
     return Routing(grid=surface.grid, dx_m=dx, min_slope=float(min_slope), cells=cells,
                    domain_area_m2=cells * dx * dx, outflow_area_m2=outflow, sink_area_m2=sink,

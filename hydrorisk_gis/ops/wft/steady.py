@@ -18,6 +18,7 @@ import rasterio
 from hydrorisk_gis.io.windows import WindowWriter
 from hydrorisk_gis.kernels import sheetflow
 from hydrorisk_gis.kernels.empirical import empirical_wft
+from hydrorisk_gis.kernels.sums import ExactSum
 from hydrorisk_gis.ops.tiling import Tile, TileGrid, map_tiles
 from hydrorisk_gis.ops.wft.options import BAND_UNITS, GDAL_CACHE_MB, REFERENCE_DURATION_S, WftJob
 from hydrorisk_gis.ops.wft.routing import Routing, route_job
@@ -42,7 +43,7 @@ def _steady_pass(job: WftJob, routing: Routing, *, min_slope: float) -> dict:
     cell_area = dx * dx
     i_m_s = options.rain_m_s
     lock = threading.Lock()
-    sums = {"cells": 0, "storage_m3": 0.0, "flag": 0, "wft_max": 0.0}
+    sums = {"cells": 0, "water_m": ExactSum(), "flag": 0, "wft_max": 0.0}  # exact: not following the tiles
 
     empirical = options.solver in EMPIRICAL_SOLVERS
     needed = ["ponded_depth_m", "sca_m", "slope", "flow_dir_rad", "min_slope_flag"]
@@ -89,7 +90,7 @@ def _steady_pass(job: WftJob, routing: Routing, *, min_slope: float) -> dict:
             depth_writer.write(t.window, {"water_depth_m": water})
         with lock:
             sums["cells"] += int(domain.sum())
-            sums["storage_m3"] += float(np.nansum(water)) * cell_area
+            sums["water_m"].add(water)
             # the routing's flag (its slope is stored already bounded) or a larger --min-slope
             flagged = (b["min_slope_flag"] == 1) | res["min_slope_flag"]
             sums["flag"] += int(np.count_nonzero(flagged & domain))
@@ -119,7 +120,7 @@ def _steady_pass(job: WftJob, routing: Routing, *, min_slope: float) -> dict:
         "outflow_rate_m3_s": outflow_rate,
         "rain_volume_m3": rain_rate * duration,
         "outflow_volume_m3": outflow_rate * duration,
-        "storage_m3": sums["storage_m3"],
+        "storage_m3": sums["water_m"].value * cell_area,
         "volume_basis": f"steady rates over {duration:g} s",
         "mass_balance_error": (rain_rate - outflow_rate) / rain_rate if rain_rate > 0 else 0.0,
         "steady_state": True,
