@@ -31,7 +31,7 @@ import click
 __all__ = [
     "Number", "Crs", "WORKERS", "TILE_SIZE", "BLOCK_ROWS", "POSITIVE", "NON_NEGATIVE", "COUNT", "SEED",
     "ALPHA_G", "BETA_1_G", "CRS", "VP_MODELS", "workers", "tile_size", "block_rows", "output", "json_summary",
-    "domain_mask", "alpha_g", "beta_1_g", "record_years", "seed", "vp_model", "crs",
+    "domain_mask", "scheduler", "memory_limit", "tile_cols", "alpha_g", "beta_1_g", "record_years", "seed", "vp_model", "crs",
 ]
 
 
@@ -162,7 +162,8 @@ VP_MODELS = ("gallaway", "pavdrn", "pavdrn_tire", "nasa")
 #: ``--workers``: one help text and one check for every command with threads.
 workers = click.option(
     "--workers", type=WORKERS, default=1, show_default=True,
-    help="Threads working on tiles or row blocks at once (>= 1).")
+    help="Threads working on tiles or row blocks at once (>= 1); a dynamic WFT run on one tile uses them as "
+         "numba threads.")
 
 
 def tile_size(default: int | None = None):
@@ -180,6 +181,25 @@ def block_rows(default: int = 256):
     return click.option(
         "--block-rows", type=BLOCK_ROWS, default=default, show_default=True,
         help="Raster rows per processing block (>= 1); bounds the memory, not the result.")
+
+
+#: ``--scheduler``: where the tile tasks of a per-cell stage run (config ``dask.scheduler``).
+scheduler = click.option(
+    "--scheduler", type=str, default="threads", show_default=True, metavar="threads|local-cluster|tcp://HOST:PORT",
+    help="Dask scheduler of the tiles: threads (this process, --workers threads), local-cluster (--workers process "
+         "workers, each limited to --memory-limit) or the address of a running dask scheduler. The output is the "
+         "same byte for byte whichever runs it.")
+
+#: ``--memory-limit``: memory per process worker of a local cluster (config ``dask.memory_limit``).
+memory_limit = click.option(
+    "--memory-limit", type=str, default="auto", show_default=True, metavar="auto|SIZE",
+    help="Memory limit per worker of --scheduler local-cluster (e.g. 2GB; auto = the machine's memory / workers).")
+
+#: ``--tile-cols``: columns per tile of a per-cell stage.
+tile_cols = click.option(
+    "--tile-cols", type=Number(int, low=0, what="columns per tile, 0 = full width", example="512"), default=512,
+    show_default=True, help="Columns per tile (0 = the full width); tiles without a travel-lane cell are skipped. "
+                            "Sets the work per task, not the result.")
 
 
 def output(help: str, *, name: str = "output", required: bool = True):

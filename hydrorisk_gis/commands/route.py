@@ -12,36 +12,28 @@ import time
 
 import click
 
+from hydrorisk_gis.commands import options
 from hydrorisk_gis.kernels.sheetflow import DEFAULT_MIN_SLOPE
-from hydrorisk_gis.ops.tiling import DEFAULT_TILE_SIZE
 
 log = logging.getLogger(__name__)
 
 
 @click.command(name="route")
 @click.argument("surface", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False),
-              help="routing.tif to write (bands: filled_z_m, ponded_depth_m, sca_m, slope, flow_dir_rad, "
-                   "flowpath_length_m, flowpath_mean_slope, min_slope_flag).")
-@click.option("--mask", "mask", type=click.Path(dir_okay=False), default=None,
-              help="Raster on the SURFACE grid: non-zero = inside the domain (e.g. pavement_mask.tif).")
-@click.option("--tile-size", type=int, default=DEFAULT_TILE_SIZE, show_default=True,
-              help="Tile edge in cells; sets the memory (about 200 bytes x tile-size^2 per worker).")
-@click.option("--workers", type=int, default=1, show_default=True, help="Dask threads.")
+@options.output("routing.tif to write (bands: filled_z_m, ponded_depth_m, sca_m, slope, flow_dir_rad, "
+                "flowpath_length_m, flowpath_mean_slope, min_slope_flag).")
+@options.domain_mask
+@options.tile_size()
+@options.workers
 @click.option("--min-slope", type=float, default=DEFAULT_MIN_SLOPE, show_default=True,
               help="Lower bound of the slope (m/m); cells where it binds are flagged.")
 def command(surface, output, mask, tile_size, workers, min_slope):
     """Route SURFACE (a GDAL raster in a projected CRS in metres) and write ROUTING.tif."""
-    from hydrorisk_gis.errors import InvalidArgumentError
     from hydrorisk_gis.io.atomic import check_writable
     from hydrorisk_gis.ops import wft as ops
 
     check_writable(output)
     start = time.perf_counter()
-    if tile_size < 16:
-        raise InvalidArgumentError(f"--tile-size must be >= 16 cells, got {tile_size}")
-    if workers < 1:
-        raise InvalidArgumentError(f"--workers must be >= 1, got {workers}")
     surf = ops.open_surface(surface, mask_path=mask)
     routing = ops.compute_routing(surf, tile_size=tile_size, workers=workers, min_slope=min_slope)
     try:

@@ -12,7 +12,7 @@ import time
 
 import click
 
-from hydrorisk_gis.ops.tiling import DEFAULT_TILE_SIZE
+from hydrorisk_gis.commands import options
 from hydrorisk_gis.ops.wft.options import DEFAULT_HYBRID_PAD_M, DEFAULT_HYBRID_WFT_MM, DEFAULT_MANNINGS_N, SOLVERS
 
 log = logging.getLogger(__name__)
@@ -20,8 +20,7 @@ log = logging.getLogger(__name__)
 
 @click.command(name="wft")
 @click.argument("surface", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False),
-              help="WFT.tif to write: band 1 wft_mm (mm above the texture), same grid and nodata as SURFACE.")
+@options.output("WFT.tif to write: band 1 wft_mm (mm above the texture), same grid and nodata as SURFACE.")
 @click.option("--intensity", "intensity_mm_h", required=True, type=float, help="Rain intensity (mm/h), > 0.")
 @click.option("--solver", type=click.Choice(SOLVERS), default="kinematic", show_default=True,
               help="Water film solver (docs/wft.md).")
@@ -32,17 +31,14 @@ log = logging.getLogger(__name__)
 @click.option("--mpd-mm", "mpd_mm", default=None,
               help="Mean profile depth (mm): a number or a raster; TXD = 0.2 + 0.8 MPD is subtracted "
                    "(default: none, WFT = total depth).")
-@click.option("--mask", "mask", type=click.Path(dir_okay=False), default=None,
-              help="Raster on the SURFACE grid: non-zero = inside the domain; outflow is free at its edge.")
+@options.domain_mask
 @click.option("--routing", "routing", type=click.Path(dir_okay=False), default=None,
               help="routing.tif from 'hydrorisk route' (reused for every rain class).")
 @click.option("--duration-s", type=float, default=None,
               help="Dynamic: run this long from a dry start (default: until steady). Steady solvers: "
                    "the duration the report's volumes refer to (default 3600 s).")
-@click.option("--tile-size", type=int, default=DEFAULT_TILE_SIZE, show_default=True,
-              help="Tile edge (cells); memory is set by it. Dynamic: a larger surface runs tile by tile.")
-@click.option("--workers", type=int, default=1, show_default=True,
-              help="Dask threads (numba threads for a dynamic run on one tile).")
+@options.tile_size()
+@options.workers
 @click.option("--min-slope", type=float, default=None,
               help="Lower bound of the slope (m/m), default 0.001 or the routing's bound.")
 @click.option("--depth-out", type=click.Path(dir_okay=False), default=None,
