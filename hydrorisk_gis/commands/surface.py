@@ -9,6 +9,8 @@ from pathlib import Path
 import click
 import numpy as np
 
+from hydrorisk_gis.commands import options
+
 log = logging.getLogger(__name__)
 
 POINT_CLOUD_SUFFIXES = (".las", ".laz")
@@ -56,8 +58,8 @@ def _centrelines_for_ruts(grid, network=None, network_layer=None, polygons=None,
                    "At least one --dem or --scan is needed.")
 @click.option("--scan", "scan_paths", multiple=True, type=click.Path(),
               help="3-D pavement scan: LAS/LAZ point cloud or GeoTIFF of heights (repeatable).")
-@click.option("--scan-crs", default=None,
-              help="CRS of LAS/LAZ scans whose header has none (e.g. EPSG:28992). A header CRS takes precedence.")
+@options.crs("--scan-crs",
+             help="CRS of LAS/LAZ scans whose header has none (e.g. EPSG:28992). A header CRS takes precedence.")
 @click.option("--scan-classes", multiple=True,
               help="Keep only these ASPRS classification codes, comma-separated (e.g. 11,2 = road, ground); "
                    "repeat to add codes.")
@@ -71,7 +73,7 @@ def _centrelines_for_ruts(grid, network=None, network_layer=None, polygons=None,
                    "else metres; required when the DEM's CRS is in feet.")
 @click.option("--scan-vertical-units", type=click.Choice(["m", "ft", "us-ft"]), default=None,
               help="Unit of scan heights; required when the scan's CRS is in feet.")
-@click.option("--grid-crs", required=True, help="Working CRS: projected, metres (e.g. EPSG:26917).")
+@options.crs("--grid-crs", required=True, help="Working CRS: projected, metres (e.g. EPSG:26917).")
 @click.option("--resolution-m", type=float, default=0.25, show_default=True, help="Cell size, m.")
 @click.option("--extent-from", type=click.Path(), default=None,
               help="Vector file (the road network) whose extent, plus --buffer-m, sets the grid.")
