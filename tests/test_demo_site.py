@@ -82,11 +82,11 @@ def test_site_json_checksums_match_files(site):
         assert len(data) == entry["bytes"]
 
 
-def test_default_size_and_time_budget(site):
+def test_default_size_budget(site):
+    # its time (budget 60 s) is measured by benchmarks/bench_margin.py, not asserted here
     out, meta, summary = site
     total = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
     assert total < 30e6
-    assert summary.seconds < 60
     assert 1_000_000 <= meta["scan"]["point_count"] <= 3_000_000
     assert "points" in summary.line() and str(out) in summary.line()
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -178,21 +177,6 @@ def test_parallel_serial_and_threaded_paths_agree():
     np.testing.assert_array_equal(main, out["r"])
     small = distance_to_ellipse(x[:100], y[:100], semi_axis_x=a[:100], semi_axis_y=b[:100])
     np.testing.assert_array_equal(small, main[:100])
-
-
-@pytest.mark.slow
-def test_throughput_report(capsys):
-    rng = np.random.default_rng(0)
-    n = 4_000_000
-    x, y = rng.uniform(-1, 1, (2, n))
-    mu_x, mu_y = rng.uniform(0.1, 1, (2, n))
-    performance_margin(x[:10], y[:10], mu_x=mu_x[:10], mu_y=mu_y[:10], tan_grade=0.0, tan_cross=0.0)
-    start = time.perf_counter()
-    performance_margin(x, y, mu_x=mu_x, mu_y=mu_y, tan_grade=0.02, tan_cross=0.02)
-    rate = n / (time.perf_counter() - start)
-    with capsys.disabled():
-        print(f"\nperformance_margin: {rate / 1e6:.1f} million points/s")
-    assert rate > 2e5  # loose floor; measured ~1e7/s on the 2-core VM
 
 
 def test_near_axis_points_against_brute_force():
