@@ -132,6 +132,10 @@ _DT_CAP_DEPTH_M = 0.01
 STEADY_SUSTAIN_FRACTION = 0.1
 #: ... and for at least this many consecutive steps.
 STEADY_SUSTAIN_STEPS = 20
+#: default relative tolerance of the steady-state test (|outflow − rain| < tol·rain)
+DEFAULT_STEADY_TOL = 1e-3
+#: default cap on the simulated time of a run to steady state (s)
+DEFAULT_MAX_SIMULATED_S = 3600.0
 
 #: with ``threads=None``, domains smaller than this run on one thread: each step is
 #: then shorter than the ~0.1 ms it takes to wake the other threads
@@ -866,8 +870,8 @@ def run_local_inertial(
     duration_s=None,
     theta=0.8,
     cfl=0.4,
-    steady_tol=1e-3,
-    max_simulated_s=3600.0,
+    steady_tol=DEFAULT_STEADY_TOL,
+    max_simulated_s=DEFAULT_MAX_SIMULATED_S,
     threads=None,
     initial_depth_m=None,
     progress: Callable[[float, int, float], None] | None = None,

@@ -25,6 +25,7 @@ from hydrorisk_gis.kernels.shallow_water import LocalInertialResult, run_local_i
 from hydrorisk_gis.ops.tiling import Tile
 from hydrorisk_gis.ops.wft.dynamic_tiled import RasterSource, run_local_inertial_tiled
 from hydrorisk_gis.ops.wft.options import BAND_UNITS, GDAL_CACHE_MB, WftJob, film_mm
+from hydrorisk_gis.ops.wft.progress import SolverProgress, not_steady_advice
 from hydrorisk_gis.ops.wft.routing import kinematic_min_slope_cells
 
 log = logging.getLogger(__name__)
@@ -48,7 +49,9 @@ def solve_dynamic(job: WftJob) -> dict:
              f"{options.duration_s} s from dry" if options.duration_s else "to steady state")
     res = run_local_inertial(z, dx_m=surface.dx_m, rain_m_s=options.rain_m_s,
                              mannings_n=np.where(domain, n, 1.0) if np.ndim(n) else n, mask=domain,
-                             duration_s=options.duration_s, threads=options.workers)
+                             duration_s=options.duration_s, threads=options.workers,
+                             steady_tol=options.steady_tol, max_simulated_s=options.max_simulated_s,
+                             progress=solver_progress("dynamic", job))
     bands = _wft_bands(job, res.depth_m, res.velocity_x_m_s, res.velocity_y_m_s, txd, domain)
     tags = _tags(job)
     write_raster(job.out_path, bands, surface.grid, nodata=job.nodata, tags=tags)
@@ -92,10 +95,19 @@ def _solve_tiled(job: WftJob) -> dict:
 
         res = run_local_inertial_tiled(source, dx_m=surface.dx_m, tile_size=options.tile_size,
                                        workers=options.workers, duration_s=options.duration_s,
-                                       scratch_dir=job.scratch_dir, write_tile=write_tile)
+                                       steady_tol=options.steady_tol, max_simulated_s=options.max_simulated_s,
+                                       scratch_dir=job.scratch_dir, write_tile=write_tile,
+                                       progress=solver_progress("dynamic (tiled)", job))
     return dynamic_report(res, job, cells=res.cells, min_slope=min_slope, flagged=flagged, wft_max_mm=wft_max["mm"],
                           tile_size=options.tile_size, tiles=res.tiles, halo=res.halo,
                           steps_per_exchange=res.steps_per_exchange)
+
+
+def solver_progress(label: str, job: WftJob) -> SolverProgress:
+    """The progress callback of a dynamic run of *job* (a log line about every 10 s)."""
+    options = job.options
+    return SolverProgress(label, duration_s=options.duration_s, max_simulated_s=options.max_simulated_s,
+                          steady_tol=options.steady_tol)
 
 
 def _tags(job: WftJob) -> dict[str, str]:
@@ -137,7 +149,14 @@ def dynamic_report(res: LocalInertialResult, job: WftJob, *, cells: int, min_slo
         "tile_size": tile_size,
         "tiles": tiles,
         "workers": job.options.workers,
+        "max_simulated_s": job.options.max_simulated_s if job.options.duration_s is None else None,
+        "steady_tol": job.options.steady_tol if job.options.duration_s is None else None,
     }
+    if job.options.duration_s is None and not res.steady_state:
+        report["steady_state_advice"] = not_steady_advice(max_simulated_s=job.options.max_simulated_s,
+                                                          steady_tol=job.options.steady_tol)
+        log.warning("dynamic: no steady state within %g s simulated; %s", res.simulated_s,
+                    report["steady_state_advice"])
     report.update(extra)
     report["routing"] = None
     return report

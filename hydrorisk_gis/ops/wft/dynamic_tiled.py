@@ -68,6 +68,7 @@ from numba import njit
 from hydrorisk_gis.errors import InvalidArgumentError
 from hydrorisk_gis.kernels import shallow_water as sw
 from hydrorisk_gis.ops.tiling import Scratch, Tile, TileGrid, map_tiles
+from hydrorisk_gis.ops.wft.progress import SolverProgress
 
 log = logging.getLogger(__name__)
 
@@ -77,9 +78,6 @@ __all__ = ["DEFAULT_STEPS_PER_EXCHANGE", "TiledLocalInertialResult", "ArraySourc
 #: steps between two exchanges of tile halos (K): halo 2K + 1 = 17 cells, so a
 #: 512-cell tile does 1.14× the work of its interior
 DEFAULT_STEPS_PER_EXCHANGE = 8
-
-#: log progress about this often (s of wall time)
-_LOG_EVERY_S = 10.0
 
 
 def min_halo(steps_per_exchange: int) -> int:
@@ -285,8 +283,8 @@ def run_local_inertial_tiled(
     duration_s=None,
     theta=0.8,
     cfl=0.4,
-    steady_tol=1e-3,
-    max_simulated_s=3600.0,
+    steady_tol=sw.DEFAULT_STEADY_TOL,
+    max_simulated_s=sw.DEFAULT_MAX_SIMULATED_S,
     initial_depth_m=None,
     scratch_dir=None,
     write_tile: Callable[[Tile, dict], None] | None = None,
@@ -331,7 +329,9 @@ def run_local_inertial_tiled(
     assemble : bool, optional
         Also return the whole arrays (default: True for array input).
     progress : callable, optional
-        ``progress(simulated_s, steps, outflow_over_rain)`` after every super-step.
+        ``progress(simulated_s, steps, outflow_over_rain)`` after every super-step;
+        default: a :class:`~hydrorisk_gis.ops.wft.progress.SolverProgress` log line
+        about every 10 s of wall time.
 
     Returns
     -------
@@ -371,211 +371,279 @@ def _whole(name, value, hint) -> int:
     return v
 
 
+@dataclass
+class _Inputs:
+    """What pass 0 (:func:`_load_inputs`) learnt of the inputs: active cells, rain on
+    the domain (m³/s), initial storage (m³) and the largest initial depth (m)."""
+
+    cells: int
+    rain_rate_m3_s: float
+    initial_storage_m3: float
+    initial_depth_max_m: float
+
+
+@dataclass
+class _ScratchState:
+    """The model on disk: static fields (``z``, ``active``; ``n2`` and ``rain`` when
+    they vary per cell), the running maximum depth, and the two states A and B (``h``,
+    ``qx``, ``qy``) that super-steps read from and write to in turn."""
+
+    static: dict
+    h_max: object
+    states: list
+
+    @classmethod
+    def create(cls, scratch: Scratch, shape, *, n_per_cell: bool, rain_per_cell: bool) -> "_ScratchState":
+        height, width = shape
+
+        def raw(name, sub_shape, dtype):
+            return scratch.create(name, dtype, 0, shape=sub_shape)
+
+        static = {"z": raw("z", (height, width), np.float64), "active": raw("active", (height, width), np.bool_)}
+        if n_per_cell:
+            static["n2"] = raw("n2", (height, width), np.float64)
+        if rain_per_cell:
+            static["rain"] = raw("rain", (height, width), np.float64)
+        h_max = raw("h_max", (height, width), np.float64)
+        states = [{"h": raw(f"h{s}", (height, width), np.float64),
+                   "qx": raw(f"qx{s}", (height, width + 1), np.float64),
+                   "qy": raw(f"qy{s}", (height + 1, width), np.float64)} for s in "AB"]
+        return cls(static, h_max, states)
+
+
+def _load_inputs(source, tiles, state: _ScratchState, *, area: float, workers: int) -> _Inputs:
+    """Pass 0: every tile's inputs checked and written into scratch (state A, the
+    maximum depth), and the sums for the mass balance."""
+    static, h_max_arr, first = state.static, state.h_max, state.states[0]
+
+    def load(t: Tile):
+        z, domain, n, rain, h0 = source.read(t)
+        active = domain & np.isfinite(z)
+        _check_tile_field("mannings_n", n, active, t, low=0.0, low_open=True, hint="dense asphalt is about 0.015")
+        _check_tile_field("rain_m_s", rain, active, t, low=0.0, low_open=False,
+                          hint="give the rain intensity in m/s (mm/h / 3.6e6)")
+        _check_tile_field("initial_depth_m", h0, active, t, low=0.0, low_open=False, hint="give depths in m")
+        static["z"].write(t.r0, t.c0, np.where(active, z, 0.0))
+        static["active"].write(t.r0, t.c0, active)
+        if "n2" in static:
+            nn = np.where(active, n, 0.0)
+            static["n2"].write(t.r0, t.c0, nn * nn)
+        rain_field = np.where(active, rain, 0.0)
+        if "rain" in static:
+            static["rain"].write(t.r0, t.c0, rain_field)
+        h = np.where(active, 0.0 if h0 is None else h0, 0.0)
+        first["h"].write(t.r0, t.c0, h)
+        h_max_arr.write(t.r0, t.c0, h)
+        return int(np.count_nonzero(active)), float(np.sum(rain_field)), float(np.sum(h)), float(h.max())
+
+    loaded = map_tiles(load, tiles, workers=workers)
+    cells = sum(x[0] for x in loaded)
+    if cells == 0:
+        raise InvalidArgumentError("the domain has no cells: z_m is all NaN or the mask is all False")
+    rain_rate = 0.0
+    initial_storage = 0.0
+    for x in loaded:
+        rain_rate += x[1]
+        initial_storage += x[2]
+    return _Inputs(cells, rain_rate * area, initial_storage * area, max(x[3] for x in loaded))
+
+
+class _TileStepper:
+    """Advances one tile (with its halo) by a block of time steps, reading one state
+    and writing the other; each worker thread reuses one set of buffers sized for the
+    largest tile array (C-contiguous views of flat arrays: no allocation churn)."""
+
+    def __init__(self, state: _ScratchState, *, shape, tile_size: int, halo: int, dx: float, theta: float,
+                 n_scalar, rain_scalar):
+        self.state = state
+        self.height, self.width = shape
+        self.halo = halo
+        self.dx = dx
+        self.theta = theta
+        self.n2_scalar = None if n_scalar is None else np.full((1, 1), n_scalar * n_scalar)
+        self.rain_1x1 = None if rain_scalar is None else np.full((1, 1), rain_scalar)
+        max_rows, max_cols = min(self.height, tile_size + 2 * halo), min(self.width, tile_size + 2 * halo)
+        self.max_len = (max_rows + 1) * (max_cols + 1)
+        self.pools: dict[int, dict] = {}
+        self.pools_lock = threading.Lock()
+
+    def buffers(self, shape) -> dict:
+        """This thread's buffers, viewed at the shapes of a tile array of *shape*."""
+        nr, nc = shape
+        ident = threading.get_ident()
+        with self.pools_lock:
+            pool = self.pools.get(ident)
+            if pool is None:
+                pool = self.pools[ident] = {name: np.empty(self.max_len, np.bool_ if name == "active" else np.float64)
+                                            for name in ("z", "active", "n2", "rain", "h", "h_new", "h_max", "qx",
+                                                         "qx_new", "qy", "qy_new")}
+        out = {}
+        for name, flat in pool.items():
+            rows, cols = (nr, nc + 1) if name.startswith("qx") else (nr + 1, nc) if name.startswith("qy") \
+                else (nr, nc)
+            out[name] = flat[:rows * cols].reshape(rows, cols)
+        out["band_speed"] = np.zeros((1, 2))
+        out["row_outflow"] = np.zeros(nr)
+        return out
+
+    def advance(self, t: Tile, src: dict, dst: dict, dts) -> tuple[np.ndarray, float, float]:
+        """Step tile *t* by the time steps *dts* (s) from state *src* into *dst*.
+
+        Returns the outfall discharge (m³/s) through the faces the tile owns after
+        each step, and the largest |u| and h_f of its interior and ring (for the next
+        block's Δt)."""
+        static, h_max_arr, halo, height, width = self.state.static, self.state.h_max, self.halo, self.height, self.width
+        dx = self.dx
+        r0, r1 = max(0, t.r0 - halo), min(height, t.r1 + halo)
+        c0, c1 = max(0, t.c0 - halo), min(width, t.c1 + halo)
+        ir0, ir1, ic0, ic1 = t.r0 - r0, t.r1 - r0, t.c0 - c0, t.c1 - c0
+        b = self.buffers((r1 - r0, c1 - c0))
+        z = static["z"].read(r0, r1, c0, c1, out=b["z"])
+        active = static["active"].read(r0, r1, c0, c1, out=b["active"])
+        if self.n2_scalar is None:
+            n2, s_n = static["n2"].read(r0, r1, c0, c1, out=b["n2"]), 1
+        else:
+            n2, s_n = self.n2_scalar, 0
+        if self.rain_1x1 is None:
+            rain, s_rain = static["rain"].read(r0, r1, c0, c1, out=b["rain"]), 1
+        else:
+            rain, s_rain = self.rain_1x1, 0
+        h = src["h"].read(r0, r1, c0, c1, out=b["h"])
+        qx = src["qx"].read(r0, r1, c0, c1 + 1, out=b["qx"])
+        qy = src["qy"].read(r0, r1 + 1, c0, c1, out=b["qy"])
+        h_max = b["h_max"]  # only the interior's is kept
+        h_max[...] = 0.0
+        h_max_arr.read(t.r0, t.r1, t.c0, t.c1, out=h_max[ir0:ir1, ic0:ic1])
+        h_new, qx_new, qy_new = b["h_new"], b["qx_new"], b["qy_new"]
+        band_speed, row_outflow = b["band_speed"], b["row_outflow"]
+        ix, iy = _owned_outfall_faces(active, ir0, ir1, ic0, ic1, t.r1 == height, t.c1 == width)
+        last_row, last_col = int(t.r1 == height), int(t.c1 == width)
+        rates = np.empty(len(dts))
+        for s, dt in enumerate(dts):
+            sw.step_serial(z, h, h_new, h_max, active, n2, s_n, rain, s_rain, qx, qy, qx_new, qy_new,
+                           dt, dx, self.theta, sw.H_DRY_M, band_speed, row_outflow)
+            h, h_new = h_new, h
+            qx, qx_new = qx_new, qx
+            qy, qy_new = qy_new, qy
+            rates[s] = _abs_sum_at(qx, ix, qy, iy) * dx
+        u, hf = sw.state_speed(z, h, active, qx, qy, window=(ir0, ir1, ic0, ic1))
+        dst["h"].write(t.r0, t.c0, h[ir0:ir1, ic0:ic1])
+        dst["qx"].write(t.r0, t.c0, qx[ir0:ir1, ic0:ic1 + last_col])
+        dst["qy"].write(t.r0, t.c0, qy[ir0:ir1 + last_row, ic0:ic1])
+        h_max_arr.write(t.r0, t.c0, h_max[ir0:ir1, ic0:ic1])
+        return rates, u, hf
+
+
+def _super_steps(stepper: _TileStepper, tiles, ledger: "sw.RunLedger", *, t_end: float, steps: int, cfl: float,
+                 dx: float, initial_depth_max_m: float, workers: int, progress) -> tuple[int, int]:
+    """Run super-steps of *steps* steps each until *t_end* (s) or steady state, booking
+    every step in *ledger*; returns (index of the state that holds the result, number of
+    exchanges)."""
+    states = stepper.state.states
+    speed = sw.initial_wave_speed(initial_depth_max_m)
+    current = 0
+    exchanges = 0
+    while ledger.t < t_end * (1.0 - 1e-12) and not ledger.steady:
+        dts = sw.block_time_steps(ledger.t, speed, steps=steps, t_end=t_end, cfl=cfl, dx=dx)
+        src, dst = states[current], states[1 - current]
+        results = map_tiles(lambda t, src=src, dst=dst, dts=dts: stepper.advance(t, src, dst, dts), tiles,
+                            workers=workers)
+        current = 1 - current
+        exchanges += 1
+        rates = np.zeros(len(dts))
+        u_max = 0.0
+        hf_max = 0.0
+        for r, u, hf in results:
+            rates += r
+            u_max = max(u_max, u)
+            hf_max = max(hf_max, hf)
+        speed = sw.wave_speed(u_max, hf_max)
+        for s, dt in enumerate(dts):  # the untiled solver's bookkeeping, step by step
+            ledger.book(dt, float(rates[s]))
+        progress(ledger.t, ledger.steps, ledger.outflow_over_rain)
+    return current, exchanges
+
+
+def _finish_tiles(state: _ScratchState, final: dict, tiles, shape, *, write_tile, assemble: bool, area: float,
+                  workers: int) -> tuple[float, dict]:
+    """Final pass: the fields of every tile (the untiled solver's arithmetic per cell)
+    to *write_tile* and, with *assemble*, into whole arrays; returns (storage m³, arrays)."""
+    static, h_max_arr = state.static, state.h_max
+    arrays = None
+    if assemble:
+        arrays = {name: np.full(shape, np.nan) for name in ("depth_m", "velocity_x_m_s", "velocity_y_m_s",
+                                                             "max_depth_m")}
+
+    def finish(t: Tile):
+        h = final["h"].read(t.r0, t.r1, t.c0, t.c1)
+        qx = final["qx"].read(t.r0, t.r1, t.c0, t.c1 + 1)
+        qy = final["qy"].read(t.r0, t.r1 + 1, t.c0, t.c1)
+        active = static["active"].read(t.r0, t.r1, t.c0, t.c1)
+        h_max = h_max_arr.read(t.r0, t.r1, t.c0, t.c1)
+        stored = float(np.sum(h))
+        ux, uy = sw.cell_velocities(h, qx, qy)
+        outside = ~active
+        for arr in (h, ux, uy, h_max):
+            arr[outside] = np.nan
+        bands = {"depth_m": h, "velocity_x_m_s": ux, "velocity_y_m_s": uy, "max_depth_m": h_max, "domain": active}
+        if write_tile is not None:
+            write_tile(t, bands)
+        if arrays is not None:
+            for name, arr in arrays.items():
+                arr[t.r0:t.r1, t.c0:t.c1] = bands[name]
+        return stored
+
+    storage = 0.0
+    for part in map_tiles(finish, tiles, workers=workers):
+        storage += part
+    return storage * area, arrays or {}
+
+
 def _run_tiled(source, *, dx_m, tile_size, workers, steps, halo, duration_s, theta, cfl, steady_tol,
                max_simulated_s, scratch_dir, write_tile, assemble, progress) -> TiledLocalInertialResult:
+    """The tiled run in its steps: check, load the inputs into scratch, super-steps to
+    the end, the fields by tile, the result (module docstring)."""
     wall_start = time.perf_counter()
     dx, theta, cfl, steady_tol, max_simulated_s, duration_s = sw.checked_run_parameters(
         dx_m=dx_m, theta=theta, cfl=cfl, steady_tol=steady_tol, max_simulated_s=max_simulated_s,
         duration_s=duration_s)
     workers = _whole("workers", workers, "give the number of threads")
     grid = TileGrid(source.shape[0], source.shape[1], _whole("tile_size", tile_size, "e.g. 512"))
-    height, width = source.shape
     tiles = grid.tiles()
     area = dx * dx
-
     n_scalar = source.scalar("mannings_n")
     rain_scalar = source.scalar("rain_m_s")
+    if progress is None:
+        progress = SolverProgress("dynamic (tiled)", duration_s=duration_s, max_simulated_s=max_simulated_s,
+                                  steady_tol=steady_tol)
     with Scratch(source.shape, directory=scratch_dir) as scratch:
-        def raw(name, shape, dtype):
-            return scratch.create(name, dtype, 0, shape=shape)
-
-        static = {"z": raw("z", (height, width), np.float64), "active": raw("active", (height, width), np.bool_)}
-        if n_scalar is None:
-            static["n2"] = raw("n2", (height, width), np.float64)
-        if rain_scalar is None:
-            static["rain"] = raw("rain", (height, width), np.float64)
-        h_max_arr = raw("h_max", (height, width), np.float64)
-        states = [{"h": raw(f"h{s}", (height, width), np.float64),
-                   "qx": raw(f"qx{s}", (height, width + 1), np.float64),
-                   "qy": raw(f"qy{s}", (height + 1, width), np.float64)} for s in "AB"]
-
-        # ---- pass 0: inputs into scratch, checked; sums for the mass balance
-        def load(t: Tile):
-            z, domain, n, rain, h0 = source.read(t)
-            active = domain & np.isfinite(z)
-            _check_tile_field("mannings_n", n, active, t, low=0.0, low_open=True, hint="dense asphalt is about 0.015")
-            _check_tile_field("rain_m_s", rain, active, t, low=0.0, low_open=False,
-                              hint="give the rain intensity in m/s (mm/h / 3.6e6)")
-            _check_tile_field("initial_depth_m", h0, active, t, low=0.0, low_open=False, hint="give depths in m")
-            static["z"].write(t.r0, t.c0, np.where(active, z, 0.0))
-            static["active"].write(t.r0, t.c0, active)
-            if "n2" in static:
-                nn = np.where(active, n, 0.0)
-                static["n2"].write(t.r0, t.c0, nn * nn)
-            rain_field = np.where(active, rain, 0.0)
-            if "rain" in static:
-                static["rain"].write(t.r0, t.c0, rain_field)
-            h = np.where(active, 0.0 if h0 is None else h0, 0.0)
-            states[0]["h"].write(t.r0, t.c0, h)
-            h_max_arr.write(t.r0, t.c0, h)
-            return int(np.count_nonzero(active)), float(np.sum(rain_field)), float(np.sum(h)), float(h.max())
-
-        loaded = map_tiles(load, tiles, workers=workers)
-        cells = sum(x[0] for x in loaded)
-        if cells == 0:
-            raise InvalidArgumentError("the domain has no cells: z_m is all NaN or the mask is all False")
-        rain_rate = 0.0
-        initial_storage = 0.0
-        for x in loaded:
-            rain_rate += x[1]
-            initial_storage += x[2]
-        rain_rate *= area
-        initial_storage *= area
-        h_init_max = max(x[3] for x in loaded)
-        if rain_rate <= 0.0 and duration_s is None:
+        state = _ScratchState.create(scratch, source.shape, n_per_cell=n_scalar is None,
+                                     rain_per_cell=rain_scalar is None)
+        inputs = _load_inputs(source, tiles, state, area=area, workers=workers)
+        if inputs.rain_rate_m3_s <= 0.0 and duration_s is None:
             raise InvalidArgumentError(
                 "rain_m_s is zero everywhere, so there is no steady state to run to; give duration_s")
-        n2_scalar = None if n_scalar is None else np.full((1, 1), n_scalar * n_scalar)
-        rain_1x1 = None if rain_scalar is None else np.full((1, 1), rain_scalar)
-
-        # per worker thread, one flat buffer per field sized for the largest tile array,
-        # reused by every tile and exchange (C-contiguous views of it): no allocation churn
-        max_rows, max_cols = min(height, grid.tile_size + 2 * halo), min(width, grid.tile_size + 2 * halo)
-        max_len = (max_rows + 1) * (max_cols + 1)
-        pools: dict[int, dict] = {}
-        pools_lock = threading.Lock()
-
-        def buffers(shape):
-            nr, nc = shape
-            ident = threading.get_ident()
-            with pools_lock:
-                pool = pools.get(ident)
-                if pool is None:
-                    pool = pools[ident] = {name: np.empty(max_len, np.bool_ if name == "active" else np.float64)
-                                           for name in ("z", "active", "n2", "rain", "h", "h_new", "h_max", "qx",
-                                                        "qx_new", "qy", "qy_new")}
-            out = {}
-            for name, flat in pool.items():
-                rows, cols = (nr, nc + 1) if name.startswith("qx") else (nr + 1, nc) if name.startswith("qy") \
-                    else (nr, nc)
-                out[name] = flat[:rows * cols].reshape(rows, cols)
-            out["band_speed"] = np.zeros((1, 2))
-            out["row_outflow"] = np.zeros(nr)
-            return out
-
-        def advance(t: Tile, src, dst, dts):
-            r0, r1 = max(0, t.r0 - halo), min(height, t.r1 + halo)
-            c0, c1 = max(0, t.c0 - halo), min(width, t.c1 + halo)
-            ir0, ir1, ic0, ic1 = t.r0 - r0, t.r1 - r0, t.c0 - c0, t.c1 - c0
-            b = buffers((r1 - r0, c1 - c0))
-            z = static["z"].read(r0, r1, c0, c1, out=b["z"])
-            active = static["active"].read(r0, r1, c0, c1, out=b["active"])
-            if n2_scalar is None:
-                n2, s_n = static["n2"].read(r0, r1, c0, c1, out=b["n2"]), 1
-            else:
-                n2, s_n = n2_scalar, 0
-            if rain_1x1 is None:
-                rain, s_rain = static["rain"].read(r0, r1, c0, c1, out=b["rain"]), 1
-            else:
-                rain, s_rain = rain_1x1, 0
-            h = src["h"].read(r0, r1, c0, c1, out=b["h"])
-            qx = src["qx"].read(r0, r1, c0, c1 + 1, out=b["qx"])
-            qy = src["qy"].read(r0, r1 + 1, c0, c1, out=b["qy"])
-            h_max = b["h_max"]  # only the interior's is kept
-            h_max[...] = 0.0
-            h_max_arr.read(t.r0, t.r1, t.c0, t.c1, out=h_max[ir0:ir1, ic0:ic1])
-            h_new, qx_new, qy_new = b["h_new"], b["qx_new"], b["qy_new"]
-            band_speed, row_outflow = b["band_speed"], b["row_outflow"]
-            ix, iy = _owned_outfall_faces(active, ir0, ir1, ic0, ic1, t.r1 == height, t.c1 == width)
-            last_row, last_col = int(t.r1 == height), int(t.c1 == width)
-            rates = np.empty(len(dts))
-            for s, dt in enumerate(dts):
-                sw.step_serial(z, h, h_new, h_max, active, n2, s_n, rain, s_rain, qx, qy, qx_new, qy_new,
-                               dt, dx, theta, sw.H_DRY_M, band_speed, row_outflow)
-                h, h_new = h_new, h
-                qx, qx_new = qx_new, qx
-                qy, qy_new = qy_new, qy
-                rates[s] = _abs_sum_at(qx, ix, qy, iy) * dx
-            u, hf = sw.state_speed(z, h, active, qx, qy, window=(ir0, ir1, ic0, ic1))
-            dst["h"].write(t.r0, t.c0, h[ir0:ir1, ic0:ic1])
-            dst["qx"].write(t.r0, t.c0, qx[ir0:ir1, ic0:ic1 + last_col])
-            dst["qy"].write(t.r0, t.c0, qy[ir0:ir1 + last_row, ic0:ic1])
-            h_max_arr.write(t.r0, t.c0, h_max[ir0:ir1, ic0:ic1])
-            return rates, u, hf
-
-        ledger = sw.RunLedger(rain_rate, steady_tol=steady_tol, to_steady=duration_s is None)
-        exchanges = 0
-        t_end = duration_s if duration_s is not None else max_simulated_s
-        speed = sw.initial_wave_speed(h_init_max)
-        current = 0
-        loop_start = last_log = time.perf_counter()
-        log.info("dynamic (tiled): %d cells, %d tiles of %d, halo %d, %d steps per exchange, %d workers", cells,
-                 grid.n_tiles, grid.tile_size, halo, steps, workers)
-        while ledger.t < t_end * (1.0 - 1e-12) and not ledger.steady:
-            dts = sw.block_time_steps(ledger.t, speed, steps=steps, t_end=t_end, cfl=cfl, dx=dx)
-            src, dst = states[current], states[1 - current]
-            results = map_tiles(lambda t, src=src, dst=dst, dts=dts: advance(t, src, dst, dts), tiles,
-                                workers=workers)
-            current = 1 - current
-            exchanges += 1
-            rates = np.zeros(len(dts))
-            u_max = 0.0
-            hf_max = 0.0
-            for r, u, hf in results:
-                rates += r
-                u_max = max(u_max, u)
-                hf_max = max(hf_max, hf)
-            speed = sw.wave_speed(u_max, hf_max)
-            for s, dt in enumerate(dts):  # the untiled solver's bookkeeping, step by step
-                ledger.book(dt, float(rates[s]))
-            if progress is not None:
-                progress(ledger.t, ledger.steps, ledger.outflow_over_rain)
-            if time.perf_counter() - last_log >= _LOG_EVERY_S:
-                last_log = time.perf_counter()
-                log.info("dynamic (tiled): %.1f s simulated, %d steps, outflow/rain %.4f", ledger.t, ledger.steps,
-                         ledger.outflow_over_rain)
+        stepper = _TileStepper(state, shape=source.shape, tile_size=grid.tile_size, halo=halo, dx=dx, theta=theta,
+                               n_scalar=n_scalar, rain_scalar=rain_scalar)
+        ledger = sw.RunLedger(inputs.rain_rate_m3_s, steady_tol=steady_tol, to_steady=duration_s is None)
+        log.info("dynamic (tiled): %d cells, %d tiles of %d, halo %d, %d steps per exchange, %d workers",
+                 inputs.cells, grid.n_tiles, grid.tile_size, halo, steps, workers)
+        loop_start = time.perf_counter()
+        current, exchanges = _super_steps(stepper, tiles, ledger,
+                                          t_end=duration_s if duration_s is not None else max_simulated_s,
+                                          steps=steps, cfl=cfl, dx=dx, initial_depth_max_m=inputs.initial_depth_max_m,
+                                          workers=workers, progress=progress)
         stepping_wall = time.perf_counter() - loop_start
+        storage, arrays = _finish_tiles(state, state.states[current], tiles, source.shape, write_tile=write_tile,
+                                        assemble=assemble, area=area, workers=workers)
 
-        # ---- final pass: fields by tile (the untiled solver's arithmetic per cell)
-        final = states[current]
-        arrays = None
-        if assemble:
-            arrays = {name: np.full((height, width), np.nan)
-                      for name in ("depth_m", "velocity_x_m_s", "velocity_y_m_s", "max_depth_m")}
-
-        def finish(t: Tile):
-            h = final["h"].read(t.r0, t.r1, t.c0, t.c1)
-            qx = final["qx"].read(t.r0, t.r1, t.c0, t.c1 + 1)
-            qy = final["qy"].read(t.r0, t.r1 + 1, t.c0, t.c1)
-            active = static["active"].read(t.r0, t.r1, t.c0, t.c1)
-            h_max = h_max_arr.read(t.r0, t.r1, t.c0, t.c1)
-            stored = float(np.sum(h))
-            ux, uy = sw.cell_velocities(h, qx, qy)
-            outside = ~active
-            for arr in (h, ux, uy, h_max):
-                arr[outside] = np.nan
-            bands = {"depth_m": h, "velocity_x_m_s": ux, "velocity_y_m_s": uy, "max_depth_m": h_max,
-                     "domain": active}
-            if write_tile is not None:
-                write_tile(t, bands)
-            if arrays is not None:
-                for name, arr in arrays.items():
-                    arr[t.r0:t.r1, t.c0:t.c1] = bands[name]
-            return stored
-
-        storage = 0.0
-        for part in map_tiles(finish, tiles, workers=workers):
-            storage += part
-        storage *= area
-
-    arrays = arrays or {}
     res = ledger.result(depth_m=arrays.get("depth_m"), velocity_x_m_s=arrays.get("velocity_x_m_s"),
                         velocity_y_m_s=arrays.get("velocity_y_m_s"), max_depth_m=arrays.get("max_depth_m"),
-                        storage_m3=storage, initial_storage_m3=initial_storage, cells=cells,
+                        storage_m3=storage, initial_storage_m3=inputs.initial_storage_m3, cells=inputs.cells,
                         wall_s=time.perf_counter() - wall_start, stepping_wall_s=stepping_wall,
                         result_type=TiledLocalInertialResult, tile_size=grid.tile_size, halo=halo,
                         steps_per_exchange=steps, tiles=grid.n_tiles, workers=workers, exchanges=exchanges)
     log.info("dynamic (tiled): %d cells, %d tiles, %d steps in %d exchanges, %.1f s simulated, outflow/rain %.4f, "
-             "mass error %.2e, %.1f s wall", cells, grid.n_tiles, res.steps, exchanges, res.simulated_s,
+             "mass error %.2e, %.1f s wall", inputs.cells, grid.n_tiles, res.steps, exchanges, res.simulated_s,
              ledger.outflow_over_rain, res.mass_balance_error, res.wall_s)
     return res

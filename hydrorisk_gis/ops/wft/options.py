@@ -23,6 +23,7 @@ from hydrorisk_gis.io.windows import RasterOrScalar, read_window
 from hydrorisk_gis.kernels import sheetflow
 from hydrorisk_gis.kernels.operating import texture_depth_mm
 from hydrorisk_gis.kernels.roughness import FDOT_MANNINGS_N
+from hydrorisk_gis.kernels.shallow_water import DEFAULT_MAX_SIMULATED_S, DEFAULT_STEADY_TOL
 from hydrorisk_gis.ops.tiling import DEFAULT_TILE_SIZE
 
 #: The solvers of ``hydrorisk wft --solver`` (docs/wft.md).
@@ -37,6 +38,10 @@ DEFAULT_MANNINGS_N = FDOT_MANNINGS_N["DGAC"]
 DEFAULT_HYBRID_WFT_MM = 2.0
 #: Hybrid: padding (m) of a window beyond its hot cells (≥ 1.5 m, docs/wft_dynamic.md).
 DEFAULT_HYBRID_PAD_M = 3.0
+#: Hybrid: most cells (padding included) of one dynamic window; larger windows are
+#: split (docs/wft.md). 40 000 cells = 50 m × 50 m at 0.25 m, about a minute of
+#: stepping on one core (docs/wft_dynamic.md).
+DEFAULT_HYBRID_MAX_WINDOW_CELLS = 40_000
 #: Units of the bands the solvers write.
 BAND_UNITS = {"wft_mm": "mm", "velocity_x_m_s": "m/s", "velocity_y_m_s": "m/s", "water_depth_m": "m"}
 
@@ -49,8 +54,10 @@ class WftOptions:
     number or a raster path; ``duration_s`` (s) the dynamic run's length (None: to
     steady state) or the steady solvers' volume basis; ``tile_size`` (cells);
     ``workers`` (threads); ``min_slope`` (m/m, None: the default or the routing's);
-    ``regime`` ``"manning"`` or ``"laminar"``; ``hybrid_wft_mm`` (mm) and
-    ``hybrid_pad_m`` (m) for ``solver="hybrid"``.
+    ``regime`` ``"manning"`` or ``"laminar"``; ``hybrid_wft_mm`` (mm),
+    ``hybrid_pad_m`` (m) and ``hybrid_max_window_cells`` for ``solver="hybrid"``;
+    ``max_simulated_s`` (s) and ``steady_tol`` (relative) bound a dynamic or hybrid
+    run to steady state (``kernels.shallow_water.RunLedger``).
     """
 
     intensity_mm_h: float
@@ -65,6 +72,9 @@ class WftOptions:
     regime: str = "manning"
     hybrid_wft_mm: float = DEFAULT_HYBRID_WFT_MM
     hybrid_pad_m: float = DEFAULT_HYBRID_PAD_M
+    hybrid_max_window_cells: int = DEFAULT_HYBRID_MAX_WINDOW_CELLS
+    max_simulated_s: float = DEFAULT_MAX_SIMULATED_S
+    steady_tol: float = DEFAULT_STEADY_TOL
 
     @property
     def rain_m_s(self) -> float:
@@ -92,6 +102,12 @@ def validate_options(options: WftOptions) -> None:
         raise InvalidArgumentError(f"--tile-size must be >= 16 cells, got {options.tile_size}")
     if options.workers < 1:
         raise InvalidArgumentError(f"--workers must be >= 1, got {options.workers}")
+    if not (math.isfinite(options.max_simulated_s) and options.max_simulated_s > 0):
+        raise InvalidArgumentError(f"--max-simulated-s must be > 0 s, got {options.max_simulated_s!r}; it caps the "
+                                   f"simulated time of a run to steady state (default {DEFAULT_MAX_SIMULATED_S:g})")
+    if not (math.isfinite(options.steady_tol) and 0 < options.steady_tol < 1):
+        raise InvalidArgumentError(f"--steady-tol must be > 0 and < 1, got {options.steady_tol!r}; it is the "
+                                   f"relative |outflow - rain| / rain of steady state (default {DEFAULT_STEADY_TOL:g})")
 
 
 @dataclass(frozen=True)
