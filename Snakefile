@@ -31,6 +31,7 @@ if REPORT_CAPTION:
 
 
 include: "workflow/rules/demo.smk"
+include: "workflow/rules/parts.smk"
 include: "workflow/rules/inputs.smk"
 include: "workflow/rules/wft.smk"
 include: "workflow/rules/rain.smk"

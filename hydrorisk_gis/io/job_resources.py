@@ -70,6 +70,10 @@ RULE_MEMORY: dict[str, RuleMemory] = {
     "risk": RuleMemory(350, 285, 0, "523 / 1549 MB; 1614 MB at 8.64 M (14 Dec, row blocks)"),
     "package": RuleMemory(250, 185, 0, "331 / 1009 MB; 1314, 2831 MB at 8.64, 17.2 M (14 Dec)"),
     "figures": RuleMemory(300, 450, 0, "507 / 2097 MB (14 Dec: 1384, 2996 MB at 8.64, 17.2 M, fewer figures)"),
+    # split runs (split:): the plan and a part's network read the network's lines only; the
+    # merge holds the region's grid only for the GeoPackage's raster tables (as the package)
+    "split": RuleMemory(300, 0, 0, "the network's lines (demo: 190 MB)"),
+    "merge": RuleMemory(300, 185, 0, "as package on the region's grid (demo 2 parts: see docs/workflow.md)"),
 }
 
 #: WFT solvers whose memory is flat in the grid (tiled end to end).
@@ -149,18 +153,37 @@ def working_grid_size(config: dict, *, network: str | os.PathLike | None, layer:
     return GridSize(rows=int(spec.height), cols=int(spec.width))
 
 
-def workflow_mem_mb(config: dict, grid: GridSize) -> dict[str, "callable"]:
+def part_grid_size(config: dict, bounds) -> GridSize:
+    """The working grid of one part of a split run (``split:``), estimated from the split plan.
+
+    A part's grid covers its own centrelines (*bounds*, ``(left, bottom, right, top)`` in
+    ``grid.crs``, from ``results/<region>/parts.json``) plus the other parts' pieces
+    within ``split.buffer_m`` of them, plus ``grid.buffer_m``: at most the bounds widened
+    by ``split.buffer_m + grid.buffer_m`` on every side (:mod:`hydrorisk_gis.ops.parts`).
+    So a part's memory follows its own extent, not the network's.
+    """
+    res = float(config["grid"]["resolution_m"])
+    pad = float(config["grid"]["buffer_m"]) + float(config.get("split", {}).get("buffer_m", 50.0))
+    left, bottom, right, top = (float(b) for b in bounds)
+    return GridSize(rows=int(math.ceil((top - bottom + 2 * pad) / res)),
+                    cols=int(math.ceil((right - left + 2 * pad) / res)))
+
+
+def workflow_mem_mb(config: dict, grid: GridSize, *, grid_for=None) -> dict[str, "callable"]:
     """Per rule, a function ``(wildcards, threads) -> mem_mb`` for ``resources: mem_mb``.
 
     Snakemake calls it with the job's threads after capping them at ``--cores``, so the
-    tiled rules ask for the memory of the workers they really get.
+    tiled rules ask for the memory of the workers they really get. *grid_for*, when
+    given, maps a job's wildcards to its own grid (a part of a split run:
+    :func:`part_grid_size`) or None for *grid*.
     """
     tile_size = int(config["wft"]["tile_size"])
     solver = config["wft"]["solver"]
 
     def for_rule(rule):
         def job_mem_mb(wildcards, threads):
-            return mem_mb(rule, grid=grid, tile_size=tile_size, threads=threads, solver=solver)
+            job_grid = (grid_for(wildcards) if grid_for is not None else None) or grid
+            return mem_mb(rule, grid=job_grid, tile_size=tile_size, threads=threads, solver=solver)
 
         return job_mem_mb
 

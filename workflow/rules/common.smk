@@ -40,9 +40,28 @@ except HydroriskError as exc:
 
 REGION = config["region"]
 RESULTS = f"results/{REGION}"
-WORK = f"{RESULTS}/work"
-LOGS = f"logs/{REGION}"
-BENCH = f"{RESULTS}/benchmarks"
+
+# split: (docs/workflow.md, "Statewide"): without it one run on the whole network, the
+# layout of results/<region>/ as always; with it every stage runs per part, a {part}
+# wildcard under results/<region>/parts/<part>/ (workflow/rules/parts.smk), and the
+# merge writes results/<region>/risk.gpkg and rasters/*.vrt.
+try:
+    from hydrorisk_gis.ops.parts import split_method
+
+    SPLIT = split_method(config["split"])
+except HydroriskError as exc:
+    raise WorkflowError(str(exc)) from None
+if SPLIT:
+    RUN = f"{RESULTS}/parts/{{part}}"  # a pattern: results/<region>/parts/{part}
+    LOGS = f"logs/{REGION}/parts/{{part}}"
+else:
+    RUN = RESULTS
+    LOGS = f"logs/{REGION}"
+WORK = f"{RUN}/work"
+BENCH = f"{RUN}/benchmarks"
+# the same folders as patterns over {region} (the package and report rules)
+OUT = "results/{region}/parts/{part}" if SPLIT else "results/{region}"
+OUT_LOGS = "logs/{region}/parts/{part}" if SPLIT else "logs/{region}"
 DEMO = "resources/demo"
 DEMO_ON = config["demo"]["enabled"]
 
@@ -57,6 +76,8 @@ PRIMARY_SCENARIO = DERIVED["primary_scenario"]
 
 wildcard_constraints:
     rain_class="|".join(RAIN_NAMES),
+    part="[A-Za-z0-9_-]+",
+    region="[A-Za-z0-9_-]+",
 
 
 def _inputs(key, *, required=True):
@@ -113,6 +134,17 @@ else:
         raise WorkflowError(f"config: {exc}") from None
 
 
+# The network a run reads: the config's, or with split: the part's own network file
+# (its features and the other parts' pieces within split.buffer_m; rule part_network).
+if SPLIT and not NETWORK:
+    raise WorkflowError(
+        "config key split: needs a road network (inputs.network) to cut into parts; pavement polygons "
+        "alone cannot be split: remove split: or give inputs.network"
+    )
+RUN_NETWORK = f"{RUN}/network.gpkg" if SPLIT else NETWORK
+RUN_NETWORK_LAYER = "network" if SPLIT else NETWORK_LAYER
+
+
 # Threads and memory per job (docs/workflow.md, "Threads and memory"): mem_mb from the
 # working grid the surface stage will build (the network's extent + grid.buffer_m at
 # grid.resolution_m) and the tile size; hydrorisk_gis/io/job_resources.py has the
@@ -135,7 +167,22 @@ try:
     GRID_SIZE = working_grid_size(config, network=_EXTENT, layer=_EXTENT_LAYER, demo_bounds=_DEMO_BOUNDS)
 except HydroriskError as exc:
     raise WorkflowError(f"config: {exc}") from None
-MEM_MB = workflow_mem_mb(config, GRID_SIZE)
+PLAN_FILE = f"{RESULTS}/parts.json"  # the split plan (checkpoint split_plan)
+
+
+def part_grid(wildcards):
+    """A part's own grid size from the split plan (None outside a part: the whole grid)."""
+    if not SPLIT or "part" not in wildcards.keys() or not os.path.exists(PLAN_FILE):
+        return None
+    from hydrorisk_gis.io.job_resources import part_grid_size
+
+    with open(PLAN_FILE, encoding="utf-8") as f:
+        parts = {p["name"]: p for p in json.load(f)["parts"]}
+    part = parts.get(wildcards.part)
+    return part_grid_size(config, part["bounds"]) if part else None
+
+
+MEM_MB = workflow_mem_mb(config, GRID_SIZE, grid_for=part_grid if SPLIT else None)
 THREADS_SOLVE = config["threads"]["solve"]
 THREADS_POTENTIAL = config["threads"]["potential"]
 
@@ -183,8 +230,23 @@ def wft_path(name):
     return f"{WORK}/wft/wft_{name}.tif"
 
 
+def out_dir(wildcards):
+    """The folder of a package / report job: results/<region> or results/<region>/parts/<part>."""
+    return OUT.format(**dict(wildcards.items()))
+
+
+def escaped(pattern):
+    """A path pattern with its wildcards kept through expand() ({region} -> {{region}})."""
+    return pattern.replace("{", "{{").replace("}", "}}")
+
+
 def final_targets():
-    """The risk raster, plus the package and report outputs when their rules exist."""
+    """The risk raster, plus the package and report outputs when their rules exist.
+
+    With split: the merged GeoPackage, tables and raster mosaics (workflow/rules/parts.smk).
+    """
+    if SPLIT:
+        return list(rules.merge.output)
     targets = [f"{WORK}/risk.tif", f"{WORK}/risk.json"]
     for name in ("package", "figures"):
         try:

@@ -22,8 +22,8 @@ if DEMO_ON:
         conda:
             "../envs/hydrorisk.yaml"
         log:
-            log_file("demo_data"),
+            f"logs/{REGION}/demo_data.log",  # one per region, split or not
         benchmark:
-            bench_file("demo_data")
+            f"{RESULTS}/benchmarks/demo_data.tsv"
         shell:
             "hydrorisk demo-data {params.outdir} --length-m {params.length_m} --seed {params.seed} > {log} 2>&1"

@@ -20,7 +20,7 @@ rule surface:
     input:
         dem=DEM,
         scans=SCANS,
-        network=[NETWORK] if NETWORK else [],
+        network=[RUN_NETWORK] if RUN_NETWORK else [],
         polygons=[PAVEMENT_POLYGONS] if PAVEMENT_POLYGONS else [],
         texture=[TEXTURE] if TEXTURE else [],
     output:
@@ -42,7 +42,7 @@ rule surface:
             x
             for x in (
                 opt("--network", input.network[0] if input.network else None),
-                opt("--network-layer", NETWORK_LAYER if input.network else None),
+                opt("--network-layer", RUN_NETWORK_LAYER if input.network else None),
                 opt("--pavement-polygons", input.polygons[0] if input.polygons else None),
                 opt("--pavement-polygons-layer", PAVEMENT_POLYGONS_LAYER if input.polygons else None),
             )
@@ -99,7 +99,7 @@ rule surface_codes:
 
 rule operating:
     input:
-        network=[NETWORK] if NETWORK else [],
+        network=[RUN_NETWORK] if RUN_NETWORK else [],
         polygons=[PAVEMENT_POLYGONS] if PAVEMENT_POLYGONS else [],
         surface=f"{WORK}/surface.tif",
         codes=f"{WORK}/surface_codes.json",
@@ -112,7 +112,7 @@ rule operating:
     params:
         outdir=lambda wc, output: os.path.dirname(output.operating),
         network=lambda wc, input: input.network[0] if input.network else "",
-        layer=opt("--layer", NETWORK_LAYER),
+        layer=opt("--layer", RUN_NETWORK_LAYER),
         polygons=lambda wc, input: " ".join(
             x
             for x in (

@@ -15,21 +15,21 @@
 
 rule package:
     input:
-        risk="results/{region}/work/risk.tif",
-        operating="results/{region}/work/operating.tif",
-        segments="results/{region}/work/segments.gpkg",
-        pavement="results/{region}/work/pavement_mask.tif",
-        rain="results/{region}/work/rain_classes.json",
-        fleet="results/{region}/work/fleet.json",
+        risk=f"{OUT}/work/risk.tif",
+        operating=f"{OUT}/work/operating.tif",
+        segments=f"{OUT}/work/segments.gpkg",
+        pavement=f"{OUT}/work/pavement_mask.tif",
+        rain=f"{OUT}/work/rain_classes.json",
+        fleet=f"{OUT}/work/fleet.json",
         wft=expand(
-            "results/{{region}}/work/wft/wft_{k}.tif",
+            escaped(OUT) + "/work/wft/wft_{k}.tif",
             k=[c["name"] for c in config["rain"]["classes"]],
         ),
         config_files=workflow.configfiles,
     output:
-        gpkg="results/{region}/risk.gpkg",
+        gpkg=f"{OUT}/risk.gpkg",
         tifs=expand(
-            "results/{{region}}/rasters/{name}.{ext}",
+            escaped(OUT) + "/rasters/{name}.{ext}",
             name=[
                 "hydroplaning_risk",
                 "hydroplaning_risk_film",
@@ -40,11 +40,11 @@ rule package:
             + [f"wft_{c['name']}" for c in config["rain"]["classes"]],
             ext=["tif", "qml"],
         ),
-        tables=expand("results/{{region}}/tables/{name}.csv", name=["segments", "hotspots"]),
+        tables=expand(escaped(OUT) + "/tables/{name}.csv", name=["segments", "hotspots"]),
     params:
-        work=lambda wc: f"results/{wc.region}/work",
-        rasters=lambda wc: f"results/{wc.region}/rasters",
-        tables=lambda wc: f"results/{wc.region}/tables",
+        work=lambda wc: f"{out_dir(wc)}/work",
+        rasters=lambda wc: f"{out_dir(wc)}/rasters",
+        tables=lambda wc: f"{out_dir(wc)}/tables",
         configs=lambda wc, input: " ".join(f"--config {f}" for f in input.config_files),
         threshold=(
             f"--hotspot-threshold {config['package']['hotspot_threshold']}"
@@ -66,9 +66,9 @@ rule package:
     conda:
         "../envs/hydrorisk.yaml"
     log:
-        "logs/{region}/package.log",
+        f"{OUT_LOGS}/package.log",
     benchmark:
-        "results/{region}/benchmarks/package.tsv"
+        f"{OUT}/benchmarks/package.tsv"
     shell:
         "hydrorisk package --work {params.work} -o {output.gpkg} --rasters-dir {params.rasters} "
         "--tables-dir {params.tables} {params.configs} --region {wildcards.region} "

@@ -5,69 +5,69 @@
 
 rule figures:
     input:
-        gpkg="results/{region}/risk.gpkg",
-        risk="results/{region}/work/risk.tif",
-        rain="results/{region}/work/rain_classes.json",
-        fleet="results/{region}/work/fleet.json",
-        worst="results/{region}/work/worst_cells.json",
-        potential="results/{region}/work/potential.tif",
-        rain_grid="results/{region}/work/rain_classes.tif",
-        wft=expand("results/{{region}}/work/wft/wft_{k}.tif", k=[c["name"] for c in config["rain"]["classes"]]),
+        gpkg=f"{OUT}/risk.gpkg",
+        risk=f"{OUT}/work/risk.tif",
+        rain=f"{OUT}/work/rain_classes.json",
+        fleet=f"{OUT}/work/fleet.json",
+        worst=f"{OUT}/work/worst_cells.json",
+        potential=f"{OUT}/work/potential.tif",
+        rain_grid=f"{OUT}/work/rain_classes.tif",
+        wft=expand(escaped(OUT) + "/work/wft/wft_{k}.tif", k=[c["name"] for c in config["rain"]["classes"]]),
     output:
         fig2=report(
-            "results/{region}/report/fig2_hp_vs_pm.png",
+            f"{OUT}/report/fig2_hp_vs_pm.png",
             caption="../report/fig2_hp_vs_pm.rst",
             category="Figures",
             labels={"figure": "H_P vs PM (Fig. 2)"},
         ),
         fig4=report(
-            "results/{region}/report/fig4_wft_flow.png",
+            f"{OUT}/report/fig4_wft_flow.png",
             caption="../report/fig4_wft_flow.rst",
             category="Figures",
             labels={"figure": "WFT and flow vectors (Fig. 4)"},
         ),
         fig5=report(
-            "results/{region}/report/fig5_pe_pm.png",
+            f"{OUT}/report/fig5_pe_pm.png",
             caption="../report/fig5_pe_pm.rst",
             category="Figures",
             labels={"figure": "PE and PM at the worst cells (Fig. 5)"},
         ),
         risk_map=report(
-            "results/{region}/report/risk_map.png",
+            f"{OUT}/report/risk_map.png",
             caption="../report/risk_map.rst",
             category="Risk",
             labels={"figure": "risk map"},
         ),
         split=report(
-            "results/{region}/report/hr_split.png",
+            f"{OUT}/report/hr_split.png",
             caption="../report/hr_split.rst",
             category="Risk",
             labels={"figure": "H_R split by mechanism"},
         ),
         table=report(
-            "results/{region}/report/hotspots_table.png",
+            f"{OUT}/report/hotspots_table.png",
             caption="../report/hotspots_table.rst",
             category="Risk",
             labels={"figure": "ranked hotspots"},
         ),
         csv=report(
-            "results/{region}/report/hotspots.csv",
+            f"{OUT}/report/hotspots.csv",
             caption="../report/hotspots_csv.rst",
             category="Risk",
             labels={"figure": "hotspot table (CSV)"},
         ),
     params:
-        work=lambda wc: f"results/{wc.region}/work",
-        outdir=lambda wc: f"results/{wc.region}/report",
+        work=lambda wc: f"{out_dir(wc)}/work",
+        outdir=lambda wc: f"{out_dir(wc)}/report",
     threads: 1
     resources:
         mem_mb=MEM_MB["figures"],
     conda:
         "../envs/hydrorisk.yaml"
     log:
-        "logs/{region}/figures.log",
+        f"{OUT_LOGS}/figures.log",
     benchmark:
-        "results/{region}/benchmarks/figures.tsv"
+        f"{OUT}/benchmarks/figures.tsv"
     shell:
         "hydrorisk figures --work {params.work} --gpkg {input.gpkg} --worst-cells {input.worst} "
         "-o {params.outdir} 2> {log}"
