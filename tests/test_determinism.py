@@ -22,6 +22,7 @@ import hashlib
 import io
 import json
 import math
+import os
 import re
 import shutil
 import sqlite3
@@ -358,9 +359,15 @@ def volatile_values(path: Path) -> dict:
         con.close()
 
 
+#: The time the demo runs stamp in risk.gpkg (SOURCE_DATE_EPOCH: the second run rewrites the
+#: work files, so their newest modification time, the default stamp, would differ).
+DEMO_EPOCH = "1710201600"  # 2024-03-12T00:00:00Z
+
+
 def _snakemake(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "SOURCE_DATE_EPOCH": DEMO_EPOCH}
     proc = subprocess.run([sys.executable, "-m", "snakemake", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=3600)
+                          timeout=3600, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc
 
@@ -418,10 +425,77 @@ def test_demo_geopackage_tables_are_identical_whatever_the_tiles_and_threads(dem
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="risk.gpkg stamps the wall-clock time of writing (gpkg_contents.last_change, "
-                                       "run_metadata created_utc, layer_styles.update_time, the stored project's "
-                                       "last_modified_time and saveDateTime) instead of a time fixed from the config "
-                                       "or the inputs")
 def test_demo_geopackage_timestamps_come_from_the_inputs(demo_twice):
+    """Both demo runs stamp SOURCE_DATE_EPOCH everywhere in risk.gpkg: the same values."""
     ra, rb = demo_twice
     assert volatile_values(ra / "risk.gpkg") == volatile_values(rb / "risk.gpkg")
+    assert _stamps(ra / "risk.gpkg") == {"2024-03-12T00:00:00"}
+
+
+# ----------------------------------------------------------------------------- GeoPackage time stamps
+
+def _stamps(path: Path) -> set[str]:
+    """Every time stamp in a risk.gpkg, as 'YYYY-MM-DDTHH:MM:SS' (the formats differ by table)."""
+    values = volatile_values(path)
+    texts = [*values["last_change"], *map(str, values["update_time"]), values["created_utc"][0],
+             json.loads(values["project_metadata"])["last_modified_time"],
+             *(m.decode().split('"')[1] for m in values["save_time"])]
+    return {re.sub(r"(\.\d+)?(Z|\+00:00)?$", "", t.replace(" ", "T")) for t in texts}
+
+
+def _package(work: Path, out: Path, *extra: str) -> tuple[int, str]:
+    import io as _io
+    from contextlib import redirect_stderr
+
+    err = _io.StringIO()
+    with redirect_stderr(err):
+        status = main(["package", "--work", str(work), "-o", str(out), *extra])
+    return status, err.getvalue()
+
+
+def test_geopackage_time_stamps_come_from_the_inputs(tmp_path, monkeypatch):
+    """Without a stamp given, every time in risk.gpkg (gpkg_contents.last_change,
+    layer_styles.update_time, created_utc, the project's last_modified_time and saveDateTime)
+    is the newest input's modification time, set here by hand; --timestamp and
+    SOURCE_DATE_EPOCH override it, in that order. Two packagings of the same work folder are
+    then the same tables, stamps included."""
+    from qgis_client.synthetic_work import make_work_folder
+
+    monkeypatch.delenv("SOURCE_DATE_EPOCH", raising=False)
+    work = make_work_folder(tmp_path / "work")
+    newest = 1_622_548_800  # 2021-06-01T12:00:00Z
+    for i, path in enumerate(sorted(p for p in work.rglob("*") if p.is_file())):
+        os.utime(path, (newest - 3600 * (i + 1), newest - 3600 * (i + 1)))
+    os.utime(work / "fleet.json", (newest, newest))
+    a, b = tmp_path / "a" / "risk.gpkg", tmp_path / "b" / "risk.gpkg"
+    assert _package(work, a)[0] == 0
+    assert _stamps(a) == {"2021-06-01T12:00:00"}
+    assert _package(work, b)[0] == 0
+    assert gpkg_tables(a) == gpkg_tables(b) and volatile_values(a) == volatile_values(b)
+
+    c = tmp_path / "c" / "risk.gpkg"
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1710201600")  # 2024-03-12T00:00:00Z
+    assert _package(work, c)[0] == 0
+    assert _stamps(c) == {"2024-03-12T00:00:00"}
+    d = tmp_path / "d" / "risk.gpkg"
+    assert _package(work, d, "--timestamp", "2019-12-31T23:59:59Z")[0] == 0  # the option wins
+    assert _stamps(d) == {"2019-12-31T23:59:59"}
+
+
+@pytest.mark.parametrize("case", ["option", "environment"])
+def test_a_bad_timestamp_is_one_line_and_writes_nothing(case, tmp_path, monkeypatch):
+    from qgis_client.synthetic_work import make_work_folder
+
+    work = make_work_folder(tmp_path / "work")
+    out = tmp_path / "out" / "risk.gpkg"
+    if case == "option":
+        status, err = _package(work, out, "--timestamp", "last tuesday")
+        words = ["--timestamp", "'last tuesday'", "ISO 8601"]
+    else:
+        monkeypatch.setenv("SOURCE_DATE_EPOCH", "2024-03-12")
+        status, err = _package(work, out)
+        words = ["SOURCE_DATE_EPOCH", "'2024-03-12'", "seconds"]
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith(("INFO", "WARNING"))]
+    assert status == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert all(w in lines[0] for w in words), lines[0]
+    assert not out.exists() and not list(tmp_path.glob("out/*"))

@@ -60,8 +60,12 @@ def __getattr__(name):
                    "si (m, m², mm, km/h) or us (ft, ft², in, mph); mileposts stay in the network's own unit.")
 @click.option("--project-name", default="risk", show_default=True, help="Name of the QGIS project in the GeoPackage.")
 @click.option("--region", default=None, help="Region name (project title, metadata).")
+@click.option("--timestamp", default=None,
+              help="Time stamped in the GeoPackage (last_change, style and project times, created_utc): ISO 8601 UTC "
+                   "such as 2024-03-12T00:00:00Z, or @<seconds>. Default: $SOURCE_DATE_EPOCH, else the newest input "
+                   "file, so the same inputs give the same file contents.")
 def command(work, output, rasters_dir, tables_dir, config_path, hotspot_threshold, hotspot_on, hotspot_min_area_m2,
-            hotspot_quantile, rank_by, units, project_name, region):
+            hotspot_quantile, rank_by, units, project_name, region, timestamp):
     """Write the styled risk GeoPackage (segments, hotspots, agency tables, raster tables with
     overviews, run_metadata, layer_styles, stored QGIS project), Cloud-Optimized GeoTIFFs with
     .qml sidecars, and segments.csv / hotspots.csv keyed by road, lane and milepost."""
@@ -77,7 +81,7 @@ def command(work, output, rasters_dir, tables_dir, config_path, hotspot_threshol
                             config_path=list(config_path) or None, hotspot_threshold=hotspot_threshold,
                             hotspot_on=hotspot_on, hotspot_min_area_m2=hotspot_min_area_m2,
                             hotspot_quantile=hotspot_quantile, rank_by=rank_by, units=units,
-                            project_name=project_name, region=region)
+                            project_name=project_name, region=region, timestamp=timestamp)
     part = "film part of H_R" if summary["hotspot_on"] == "film" else "H_R"
     click.echo(f"package: {summary['cells']} cells, {summary['segments']} segments, {summary['hotspots']} hotspots "
                f"({part} >= {summary['hotspot_threshold_used']:.3g}; its largest value {summary['hotspot_part_max']:.3g}), "

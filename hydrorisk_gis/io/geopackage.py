@@ -24,6 +24,13 @@ Contents of the file written by :func:`write_risk_geopackage`:
 * ``qgis_projects`` with a project showing every layer styled
   (:mod:`hydrorisk_gis.io.qgis_project`).
 
+Every time stamp in the file — ``gpkg_contents.last_change`` (GDAL's
+``OGR_CURRENT_DATE``), ``layer_styles.update_time``, the stored project's
+``last_modified_time`` and ``saveDateTime`` — is the one *timestamp* given to
+:func:`write_risk_geopackage` (see :func:`run_timestamp`: ``--timestamp`` /
+``package.timestamp``, else ``SOURCE_DATE_EPOCH``, else the newest input), so the same
+inputs give the same contents (docs/reliability.md §4).
+
 The file is GeoPackage 1.3 (``VERSION=1.3``): the GDAL bundled with rasterio writes
 1.4 by default, which GDAL 3.6 (Debian's, used by QGIS 3.22) opens with the warning
 "may only be partially supported".  The whole file is built under a temporary name
@@ -32,6 +39,7 @@ beside the target and moved into place only when complete.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import sqlite3
@@ -41,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hydrorisk_gis.errors import DataFileError, GridMismatchError
+from hydrorisk_gis.errors import ConfigError, DataFileError, GridMismatchError
 from hydrorisk_gis.io.atomic import atomic_output
 from hydrorisk_gis.io.qgis_project import ProjectLayer, project_qgs_xml, project_qgz_bytes, store_project
 from hydrorisk_gis.io.qgis_styles import (VECTOR_STYLES, pseudocolor_raster_qml, ramp_for, vector_style,
@@ -56,6 +64,75 @@ GPKG_VERSION = "1.3"
 NODATA = -9999.0
 #: Name of the project stored in the GeoPackage.
 DEFAULT_PROJECT_NAME = "risk"
+
+
+def _parse_time(text: str, what: str) -> datetime:
+    """An ISO 8601 time (``2024-03-12T00:00:00Z``; no zone = UTC) or ``@<seconds since 1970>``, in UTC."""
+    text = str(text).strip()
+    try:
+        if text.startswith("@"):
+            return datetime.fromtimestamp(int(text[1:]), tz=timezone.utc)
+        when = datetime.fromisoformat(text)
+    except (ValueError, OverflowError, OSError):
+        raise ConfigError(f"{what} {text!r} is not a time; give an ISO 8601 UTC time such as 2024-03-12T00:00:00Z "
+                          "or @<seconds since 1970-01-01>") from None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=timezone.utc)
+    return when.astimezone(timezone.utc)
+
+
+def run_timestamp(given: str | None = None, *, inputs=()) -> tuple[datetime, str]:
+    """The time stamped in a GeoPackage, and where it came from.
+
+    In order: *given* (``hydrorisk package --timestamp``, config ``package.timestamp``);
+    the ``SOURCE_DATE_EPOCH`` environment variable (seconds since 1970, the
+    reproducible-builds convention, https://reproducible-builds.org/specs/source-date-epoch/);
+    else the newest modification time of the existing files in *inputs* (the data the
+    file is made from: rerunning only the packaging gives the same stamps); else the
+    wall clock.  Whole seconds, UTC.
+
+    Returns
+    -------
+    (datetime, str)
+        The time (UTC, microseconds 0) and its source: ``"--timestamp"``,
+        ``"SOURCE_DATE_EPOCH"``, ``"newest input"`` or ``"wall clock"``.
+    """
+    if given is not None and str(given).strip():
+        when, source = _parse_time(given, "package timestamp (--timestamp / package.timestamp)"), "--timestamp"
+    elif os.environ.get("SOURCE_DATE_EPOCH", "").strip():
+        epoch = os.environ["SOURCE_DATE_EPOCH"].strip()
+        if not epoch.isdigit():
+            raise ConfigError(f"environment variable SOURCE_DATE_EPOCH={epoch!r} is not a whole number of seconds "
+                              "since 1970-01-01; set it to e.g. $(date +%s) or unset it")
+        when, source = _parse_time(f"@{epoch}", "SOURCE_DATE_EPOCH"), "SOURCE_DATE_EPOCH"
+    else:
+        times = [Path(p).stat().st_mtime for p in inputs if Path(p).is_file()]
+        if times:
+            when, source = datetime.fromtimestamp(int(max(times)), tz=timezone.utc), "newest input"
+        else:
+            when, source = datetime.now(timezone.utc), "wall clock"
+    return when.replace(microsecond=0), source
+
+
+def _gdal_time(when: datetime) -> str:
+    """``OGR_CURRENT_DATE`` text: the GeoPackage's ``last_change`` format (``%Y-%m-%dT%H:%M:%S.000Z``)."""
+    return when.astimezone(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.000Z")
+
+
+@contextlib.contextmanager
+def _gdal_current_date(when: datetime):
+    """Make GDAL (rasterio's and pyogrio's, which may be two libraries) stamp *when* as the current date."""
+    import pyogrio
+    import rasterio
+
+    text = _gdal_time(when)
+    before = pyogrio.get_gdal_config_option("OGR_CURRENT_DATE")
+    pyogrio.set_gdal_config_options({"OGR_CURRENT_DATE": text})
+    try:
+        with rasterio.Env(OGR_CURRENT_DATE=text):
+            yield
+    finally:
+        pyogrio.set_gdal_config_options({"OGR_CURRENT_DATE": before})
 
 
 @dataclass(frozen=True)
@@ -155,14 +232,17 @@ def write_qml_sidecar(tif_path: str | os.PathLike, layer_name: str) -> Path:
     return qml_path
 
 
-def layer_styles_frame(layer_names: list[str], fields: dict[str, list[str]] | None = None):
+def layer_styles_frame(layer_names: list[str], fields: dict[str, list[str]] | None = None,
+                       timestamp: datetime | None = None):
     """The ``layer_styles`` rows (one default style per vector layer), as QGIS writes them.
 
-    *fields* maps a layer to its attribute names (for the aliases with units).
+    *fields* maps a layer to its attribute names (for the aliases with units);
+    *timestamp* is their ``update_time`` (default: now).
     """
     import pandas as pd
 
-    now = pd.Timestamp(datetime.now(timezone.utc).replace(microsecond=0, tzinfo=None))
+    when = timestamp if timestamp is not None else datetime.now(timezone.utc)
+    now = pd.Timestamp(when.astimezone(timezone.utc).replace(microsecond=0, tzinfo=None))
     rows = []
     for name in layer_names:
         _, qml = vector_style(name, (fields or {}).get(name))
@@ -191,7 +271,8 @@ def metadata_frame(metadata: dict[str, dict[str, str]]):
 def write_risk_geopackage(path: str | os.PathLike, *, segments, hotspots, rasters: list[RasterLayer],
                           grid: GridSpec, metadata: dict[str, dict[str, str]],
                           tables: dict[str, tuple[object, str]] | None = None,
-                          project_name: str = DEFAULT_PROJECT_NAME, project_title: str = "hydrorisk-gis risk") -> Path:
+                          project_name: str = DEFAULT_PROJECT_NAME, project_title: str = "hydrorisk-gis risk",
+                          timestamp: datetime | None = None) -> Path:
     """Write the complete risk GeoPackage atomically.
 
     Parameters
@@ -215,6 +296,10 @@ def write_risk_geopackage(path: str | os.PathLike, *, segments, hotspots, raster
         Name of the project in ``qgis_projects``.
     project_title : str
         Title of the project.
+    timestamp : datetime, optional
+        The time stamped everywhere in the file (``gpkg_contents.last_change``,
+        ``layer_styles.update_time``, the project's ``last_modified_time`` and
+        ``saveDateTime``); default: :func:`run_timestamp` without inputs.
     """
     path = Path(path)
     for layer in rasters:
@@ -224,7 +309,9 @@ def write_risk_geopackage(path: str | os.PathLike, *, segments, hotspots, raster
         raise DataFileError(f"cannot write '{path}': the working grid has no CRS")
     vectors = [("segments", segments, _geometry_type(segments, "LineString")),
                ("hotspots", hotspots, _geometry_type(hotspots, "Polygon"))]
-    with atomic_output(path) as tmp:
+    if timestamp is None:
+        timestamp, _ = run_timestamp()
+    with atomic_output(path) as tmp, _gdal_current_date(timestamp):
         for i, (name, gdf, geometry_type) in enumerate(vectors):
             if gdf.crs is None:
                 gdf = gdf.set_crs(grid.crs)
@@ -235,7 +322,8 @@ def write_risk_geopackage(path: str | os.PathLike, *, segments, hotspots, raster
             _write_table(tmp, frame, name, description=description)
         _write_table(tmp, metadata_frame(metadata), "run_metadata")
         fields = {name: [c for c in gdf.columns if c != gdf.geometry.name] for name, gdf, _ in vectors}
-        _write_table(tmp, layer_styles_frame([name for name, _, _ in vectors], fields), "layer_styles", fid="id")
+        _write_table(tmp, layer_styles_frame([name for name, _, _ in vectors], fields, timestamp), "layer_styles",
+                     fid="id")
         project_layers = [
             ProjectLayer("hotspots", "Hotspots — mechanism (film / wet grip / dry)", "vector",
                          vector_style("hotspots", fields["hotspots"])[1], geometry="Polygon"),
@@ -244,7 +332,9 @@ def write_risk_geopackage(path: str | os.PathLike, *, segments, hotspots, raster
         ] + [ProjectLayer(layer.name, layer.title, "raster", pseudocolor_raster_qml(ramp_for(layer.name)),
                           visible=layer.visible) for layer in rasters]
         qgs = project_qgs_xml(project_layers, gpkg_filename=path.name, crs_wkt=grid.crs.to_wkt(),
-                              authid=grid.crs.to_string(), extent=grid.bounds, title=project_title)
-        store_project(tmp, project_qgz_bytes(qgs, name=project_name), project_name=project_name)
+                              authid=grid.crs.to_string(), extent=grid.bounds, title=project_title,
+                              save_time=timestamp)
+        store_project(tmp, project_qgz_bytes(qgs, name=project_name), project_name=project_name,
+                      modified=timestamp)
     log.info("wrote %s: %d segments, %d hotspots, %d raster tables", path, len(segments), len(hotspots), len(rasters))
     return path

@@ -90,7 +90,8 @@ def _style_body(qml: str) -> str:
 
 
 def project_qgs_xml(layers: list[ProjectLayer], *, gpkg_filename: str, crs_wkt: str, authid: str,
-                    extent: tuple[float, float, float, float], title: str = "hydrorisk-gis risk") -> str:
+                    extent: tuple[float, float, float, float], title: str = "hydrorisk-gis risk",
+                    save_time: datetime | None = None) -> str:
     """The .qgs document of a project showing *layers* (first = top of the map).
 
     Parameters
@@ -106,6 +107,8 @@ def project_qgs_xml(layers: list[ProjectLayer], *, gpkg_filename: str, crs_wkt: 
         Initial map extent (CRS units).
     title : str
         Project title.
+    save_time : datetime, optional
+        The project's ``saveDateTime`` (default: now).
     """
     maplayers = []
     tree = []
@@ -134,7 +137,7 @@ def project_qgs_xml(layers: list[ProjectLayer], *, gpkg_filename: str, crs_wkt: 
             "      <customproperties/>\n"
             "    </layer-tree-layer>\n")
     order = "".join(f'    <layer id="{layer.layer_id}"/>\n' for layer in layers)
-    now = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S")
+    now = (save_time or datetime.now(timezone.utc)).astimezone(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S")
     return (
         "<!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'>\n"
         f'<qgis projectname={quoteattr(title)} version="{QGIS_VERSION}" saveDateTime="{now}">\n'
@@ -169,18 +172,21 @@ def project_qgz_bytes(qgs_xml: str, *, name: str = "risk") -> bytes:
     return buffer.getvalue()
 
 
-def store_project(gpkg_path: str | Path, qgz: bytes, *, project_name: str = "risk") -> None:
+def store_project(gpkg_path: str | Path, qgz: bytes, *, project_name: str = "risk",
+                  modified: datetime | None = None) -> None:
     """Insert (or replace) the project *project_name* into the GeoPackage's ``qgis_projects`` table.
 
     The table layout and encoding are QGIS's own (``QgsGeoPackageProjectStorage``):
-    ``content`` holds the hex text of the .qgz bytes.
+    ``content`` holds the hex text of the .qgz bytes; *modified* is the
+    ``last_modified_time`` recorded (default: now; the project's ``saveDateTime`` is
+    *save_time* of :func:`project_qgs_xml`).
     """
     try:
         user = getpass.getuser()
     except (KeyError, OSError):  # no passwd entry (containers)
         user = "hydrorisk"
-    modified = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S")
-    metadata = f'{{"last_modified_time": "{modified}", "last_modified_user": "{user}" }}'
+    stamp = (modified or datetime.now(timezone.utc)).astimezone(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S")
+    metadata = f'{{"last_modified_time": "{stamp}", "last_modified_user": "{user}" }}'
     with sqlite3.connect(gpkg_path) as db:
         db.execute("CREATE TABLE IF NOT EXISTS qgis_projects(name TEXT PRIMARY KEY, metadata BLOB, content BLOB)")
         db.execute("INSERT OR REPLACE INTO qgis_projects VALUES (?, ?, ?)", (project_name, metadata, qgz.hex()))

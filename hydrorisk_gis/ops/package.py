@@ -28,7 +28,6 @@ import platform
 import sys
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -339,7 +338,7 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
                   hotspot_threshold: float | None = DEFAULT_HOTSPOT_THRESHOLD, hotspot_on: str = "film",
                   hotspot_min_area_m2: float = 0.5, hotspot_quantile: float | None = None,
                   rank_by: str = "hr_film_p95", units: str = "si", project_name: str = "risk",
-                  region: str | None = None) -> dict:
+                  region: str | None = None, timestamp: str | None = None) -> dict:
     """Build ``risk.gpkg``, ``rasters/`` and ``tables/`` from a work folder.
 
     Parameters
@@ -383,6 +382,10 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
         Name of the QGIS project stored in the GeoPackage.
     region : str, optional
         Region name for the project title and metadata.
+    timestamp : str, optional
+        ISO 8601 UTC time (or ``@<seconds>``) stamped in the GeoPackage and in
+        run_metadata ``created_utc``; default ``SOURCE_DATE_EPOCH``, else the newest
+        input file (:func:`hydrorisk_gis.io.geopackage.run_timestamp`).
 
     Returns
     -------
@@ -391,7 +394,7 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
         part, the milepost reference, and timing.
     """
     from hydrorisk_gis.io.atomic import output_set, sha256_of
-    from hydrorisk_gis.io.geopackage import write_qml_sidecar, write_risk_geopackage, write_tiled_geotiff
+    from hydrorisk_gis.io.geopackage import run_timestamp, write_qml_sidecar, write_risk_geopackage, write_tiled_geotiff
     from hydrorisk_gis.ops.agency_tables import check_units, hotspots_table, segments_table
     from hydrorisk_gis.ops.aggregate import find_hotspots, hotspot_threshold_for, segment_statistics
 
@@ -438,8 +441,10 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
     milepost_text = (f"network column {reference['column']} ({reference['units']}); stations_m = milepost x "
                      "metres per unit + distance along the feature" if reference["units"]
                      else "none: no begin_station mapped, stations count from each feature's start")
+    configs = [config_path] if isinstance(config_path, (str, os.PathLike)) else list(config_path or [])
+    stamp, stamp_source = run_timestamp(timestamp, inputs=[*inputs, *configs])
     metadata: dict[str, dict[str, str]] = {
-        "run": {"created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "run": {"created_utc": stamp.isoformat(timespec="seconds"), "created_utc_source": stamp_source,
                 "region": region or "", "command": " ".join(sys.argv),
                 "hotspot_on": hotspot_on,
                 "hotspot_threshold_hr": repr(threshold_given),
@@ -473,7 +478,7 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
     with output_set() as written:
         written.append(write_risk_geopackage(output, segments=seg_stats, hotspots=hotspots, rasters=layers, grid=grid,
                                              metadata=metadata, tables=tables, project_name=project_name,
-                                             project_title=title))
+                                             project_title=title, timestamp=stamp))
         written.append(write_csv(seg_table, csvs["segments"]))
         written.append(write_csv(hot_table, csvs["hotspots"]))
         for layer in layers:
