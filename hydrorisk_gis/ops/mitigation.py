@@ -1,0 +1,482 @@
+"""Mitigation what-ifs (issue 13, item 2): edit a run's inputs along a section, compare H_R.
+
+A scenario (config ``mitigation.scenarios``) names a *section* — a road's station range
+(optionally one direction or lane) or a polygon — and the changes made there:
+
+- surface: ``mpd_mm`` (mean profile depth, mm: a grooved or open-graded surface),
+  ``mannings_n`` (s/m^(1/3)), ``f60`` (IFI friction number, ASTM E1960);
+- geometry: ``cross_slope_change`` and ``grade_change`` (m/m added to the section's
+  crossfall / grade: a tilt of the surface about the section's centroid, across / along
+  its mean heading; the cross-slope change steepens the existing crossfall, whichever
+  way it falls), ``fill_ruts`` (the straight-edge rut depth of ``rut_depth_mm.tif`` added
+  to the surface: the ruts filled to the straight edge);
+- speed: ``speed_kmh`` (a new limit: the mapped speed set) or ``speed_change_kmh``.
+
+:func:`edit_layer` writes the scenario's copy of one working raster (``surface``,
+``mpd_mm``, ``mannings_n`` or ``operating``); the workflow reruns, with the package's own
+commands, only the stages those copies feed (:func:`touched_layers`, :func:`reruns`):
+a speed or F60 change reruns potential → risk; MPD or Manning n also the WFT solves;
+geometry also the routing. :func:`mitigation_table` compares each scenario's risk.tif
+with the base run per road section.
+
+F60 enters through the ``surface_code`` band: the section's cells get the code
+``code + F60_CODE_OFFSET`` whose surface type is the original's with the new F60
+(:func:`f60_surface_types`), so the base run's table of surface types is unchanged.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hydrorisk_gis.errors import ConfigError, DataFileError, InvalidArgumentError
+
+log = logging.getLogger(__name__)
+
+#: the working rasters a scenario may replace (``results/<region>/work/<layer>.tif``)
+LAYERS = ("surface", "mpd_mm", "mannings_n", "operating")
+#: surface code of a section's cells whose F60 a scenario changes: the original code + this
+F60_CODE_OFFSET = 1000
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")
+_BOUNDS = {  # key: (low, high, unit) — physical ranges, not recommendations
+    "mpd_mm": (0.0, 5.0, "mm"), "mannings_n": (0.005, 0.1, "s/m^(1/3)"), "f60": (0.01, 1.0, ""),
+    "cross_slope_change": (-0.1, 0.1, "m/m"), "grade_change": (-0.1, 0.1, "m/m"),
+    "speed_kmh": (1.0, 200.0, "km/h"), "speed_change_kmh": (-150.0, 150.0, "km/h"),
+}
+_CHANGES = tuple(_BOUNDS) + ("fill_ruts",)
+
+
+@dataclass(frozen=True)
+class Section:
+    """Where a scenario applies: a road's station range (m) or a polygon (WKT, grid CRS)."""
+
+    road_id: str | None = None
+    station_from_m: float | None = None
+    station_to_m: float | None = None
+    direction: int | None = None
+    lane_index: int | None = None
+    polygon_wkt: str | None = None
+
+
+@dataclass(frozen=True)
+class MitigationScenario:
+    """One what-if: a section and the changes made on it (module docstring)."""
+
+    name: str
+    section: Section
+    changes: dict = field(default_factory=dict)
+
+    def touched_layers(self) -> set[str]:
+        """The working rasters this scenario replaces."""
+        c = self.changes
+        out = set()
+        if "cross_slope_change" in c or "grade_change" in c or c.get("fill_ruts"):
+            out.add("surface")
+        if "mpd_mm" in c:
+            out.add("mpd_mm")
+        if "mannings_n" in c:
+            out.add("mannings_n")
+        if "f60" in c or "speed_kmh" in c or "speed_change_kmh" in c:
+            out.add("operating")
+        return out
+
+    def reruns(self) -> list[str]:
+        """The stages the workflow reruns for this scenario, in order."""
+        layers = self.touched_layers()
+        stages = []
+        if "surface" in layers:
+            stages.append("route")
+        if layers & {"surface", "mpd_mm", "mannings_n"}:
+            stages.append("wft")
+        return stages + ["potential", "risk"]
+
+    def to_json(self) -> str:
+        return json.dumps({"name": self.name, "section": {k: v for k, v in vars(self.section).items()
+                                                          if v is not None}, **self.changes}, sort_keys=True)
+
+
+def parse_scenario(spec: dict, *, where: str = "mitigation.scenarios") -> MitigationScenario:
+    """A config entry → :class:`MitigationScenario`, refusing bad entries with one line."""
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where}: each scenario is a mapping with name, section and changes; got {spec!r}")
+    name = spec.get("name")
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise ConfigError(f"{where}: scenario name {name!r} must start with a letter and use letters, digits, _ or - "
+                          "(it names a folder and a wildcard), e.g. groove_curve")
+    where = f"{where} '{name}'"
+    sec = spec.get("section")
+    if not isinstance(sec, dict) or not (sec.get("road_id") is not None or sec.get("polygon_wkt")):
+        raise ConfigError(f"{where}: section needs road_id (with station_from_m, station_to_m) or polygon_wkt, "
+                          "e.g. section: {road_id: SR-80, station_from_m: 150, station_to_m: 450}")
+    unknown = set(sec) - set(Section.__dataclass_fields__)
+    if unknown:
+        raise ConfigError(f"{where}: unknown section key(s) {sorted(unknown)}; use {list(Section.__dataclass_fields__)}")
+    section = Section(road_id=None if sec.get("road_id") is None else str(sec["road_id"]),
+                      station_from_m=sec.get("station_from_m"), station_to_m=sec.get("station_to_m"),
+                      direction=sec.get("direction"), lane_index=sec.get("lane_index"),
+                      polygon_wkt=sec.get("polygon_wkt"))
+    if section.polygon_wkt is None:
+        lo, hi = section.station_from_m, section.station_to_m
+        if lo is None or hi is None or not (isinstance(lo, (int, float)) and isinstance(hi, (int, float))) or lo >= hi:
+            raise ConfigError(f"{where}: a road section needs station_from_m < station_to_m (m, the segments' "
+                              f"stations); got {lo!r}, {hi!r}")
+    changes = {k: v for k, v in spec.items() if k not in ("name", "section")}
+    unknown = set(changes) - set(_CHANGES)
+    if unknown:
+        raise ConfigError(f"{where}: unknown change(s) {sorted(unknown)}; use {list(_CHANGES)}")
+    if not changes or (set(changes) == {"fill_ruts"} and not changes["fill_ruts"]):
+        raise ConfigError(f"{where}: no change given; set one of {list(_CHANGES)}")
+    if "speed_kmh" in changes and "speed_change_kmh" in changes:
+        raise ConfigError(f"{where}: give speed_kmh or speed_change_kmh, not both")
+    for key, value in changes.items():
+        if key == "fill_ruts":
+            if not isinstance(value, bool):
+                raise ConfigError(f"{where}: fill_ruts must be true or false, got {value!r}")
+            continue
+        lo, hi, unit = _BOUNDS[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (lo <= value <= hi):
+            raise ConfigError(f"{where}: {key} = {value!r} is outside [{lo}, {hi}] {unit}".rstrip())
+    return MitigationScenario(name=name, section=section, changes=changes)
+
+
+def parse_scenarios(specs, *, where: str = "mitigation.scenarios") -> list[MitigationScenario]:
+    """Every config entry, with unique names."""
+    out = [parse_scenario(s, where=where) for s in (specs or [])]
+    names = [s.name for s in out]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{where}: scenario names repeat: {names}")
+    return out
+
+
+def f60_surface_types(scenario: MitigationScenario, types: list[dict]) -> list[dict]:
+    """The extra surface types (code + :data:`F60_CODE_OFFSET`, the new F60) a scenario needs."""
+    if "f60" not in scenario.changes:
+        return []
+    return [{"code": int(t["code"]) + F60_CODE_OFFSET, "f60": float(scenario.changes["f60"]),
+             "mu_dry": float(t["mu_dry"]), "name": f"{t.get('name', t['code'])}_{scenario.name}"} for t in types]
+
+
+# --- the section on the grid --------------------------------------------------------------
+
+def _band(src, name):
+    names = [d or "" for d in src.descriptions]
+    if name not in names:
+        raise DataFileError(f"'{src.name}' has no band '{name}' (bands {names}); rerun the stage that writes it")
+    return src.read(names.index(name) + 1, masked=True).astype(np.float64).filled(np.nan)
+
+
+def section_mask(scenario: MitigationScenario, *, operating, segments) -> np.ndarray:
+    """Cells of the scenario's section on the working grid (bool, H × W).
+
+    A road section takes the lane cells (``operating.tif`` ``segment_id``) of the road's
+    segments (direction and lane when given) whose ``station_m`` lies in
+    [station_from_m, station_to_m]; a polygon takes every cell whose centre it contains
+    (shoulders included).
+    """
+    import geopandas as gpd
+    import rasterio
+    from rasterio.features import geometry_mask
+
+    sec = scenario.section
+    with rasterio.open(operating) as src:
+        if sec.polygon_wkt:
+            from shapely import wkt
+
+            try:
+                poly = wkt.loads(sec.polygon_wkt)
+            except Exception as exc:  # shapely raises its own GEOSException on bad text
+                raise ConfigError(f"mitigation scenario '{scenario.name}': polygon_wkt is not valid WKT ({exc})") from None
+            mask = ~geometry_mask([poly], out_shape=(src.height, src.width), transform=src.transform)
+        else:
+            seg_grid = _band(src, "segment_id")
+            station = _band(src, "station_m")
+            segs = gpd.read_file(segments, ignore_geometry=True)
+            pick = segs["road_id"].astype(str) == sec.road_id
+            if not pick.any():
+                raise ConfigError(f"mitigation scenario '{scenario.name}': road_id '{sec.road_id}' is not in "
+                                  f"'{segments}' (roads: {sorted(segs['road_id'].astype(str).unique())[:10]})")
+            if sec.direction is not None:
+                pick &= segs["direction"].astype(int) == int(sec.direction)
+            if sec.lane_index is not None:
+                pick &= segs["lane_index"].astype(int) == int(sec.lane_index)
+            ids = segs.loc[pick, "segment_id"].to_numpy(np.float64)
+            mask = (np.isin(seg_grid, ids) & (station >= sec.station_from_m) & (station <= sec.station_to_m))
+    if not mask.any():
+        raise ConfigError(f"mitigation scenario '{scenario.name}': its section covers no cell of the run's grid; "
+                          "check the stations (m, as in segments.gpkg), the road_id or the polygon's CRS")
+    return mask
+
+
+# --- the edited rasters ---------------------------------------------------------------------
+
+def _copy_with(base, out_path, edits: dict[str, np.ndarray]) -> Path:
+    """Copy *base* GeoTIFF (profile, band names, tags) replacing the named bands by *edits*."""
+    import rasterio
+
+    from hydrorisk_gis.io.atomic import atomic_output
+
+    with rasterio.open(base) as src:
+        profile = src.profile.copy()
+        names = [d or "" for d in src.descriptions]
+        data = src.read()
+        tags = src.tags()
+        band_tags = [src.tags(i + 1) for i in range(src.count)]
+        units = list(src.units or [])
+    nodata = profile.get("nodata")
+    for name, values in edits.items():
+        if nodata is not None and not np.isnan(nodata):
+            values = np.where(np.isfinite(values), values, nodata)
+        data[names.index(name)] = values.astype(data.dtype)
+    with atomic_output(out_path) as tmp:
+        with rasterio.open(tmp, "w", **profile) as dst:
+            dst.write(data)
+            dst.update_tags(**tags)
+            for i, name in enumerate(names, start=1):
+                dst.set_band_description(i, name)
+                if band_tags[i - 1]:
+                    dst.update_tags(i, **band_tags[i - 1])
+                if i - 1 < len(units) and units[i - 1]:
+                    dst.set_band_unit(i, units[i - 1])
+    return Path(out_path)
+
+
+def tilt(z: np.ndarray, mask: np.ndarray, transform, heading_x: np.ndarray, heading_y: np.ndarray, *,
+         cross_slope_change: float = 0.0, grade_change: float = 0.0) -> np.ndarray:
+    """The surface *z* (m) tilted on *mask* about the section's centroid (module docstring).
+
+    The section's mean heading t̂ (unit vector of the mean of the cells' headings) and
+    its left normal n̂ fix the directions; Δz = grade_change·(t̂·r) + s·cross_slope_change·(n̂·r)
+    for the offset r of each cell centre from the centroid, where s is the sign of the
+    section's least-squares slope of z along n̂, so that a positive
+    *cross_slope_change* steepens the existing crossfall (the low side goes lower).
+    Returns a new array.
+    """
+    rows, cols = np.nonzero(mask)
+    x = transform.c + (cols + 0.5) * transform.a
+    y = transform.f + (rows + 0.5) * transform.e
+    hx, hy = np.nanmean(heading_x[mask]), np.nanmean(heading_y[mask])
+    norm = math.hypot(hx, hy)
+    if not np.isfinite(norm) or norm < 1e-6:
+        raise DataFileError("the section has no travel-lane heading (operating.tif heading_x/heading_y); give a "
+                            "road section, or a polygon over the travel lanes")
+    tx, ty = hx / norm, hy / norm
+    nx, ny = -ty, tx
+    rx, ry = x - x.mean(), y - y.mean()
+    along, across = tx * rx + ty * ry, nx * rx + ny * ry
+    zv = z[rows, cols]
+    ok = np.isfinite(zv)
+    if cross_slope_change:
+        # the existing crossfall: least-squares slope of z along n̂ over the section (m/m)
+        a = np.column_stack([np.ones(ok.sum()), along[ok], across[ok]])
+        coef = np.linalg.lstsq(a, zv[ok], rcond=None)[0]
+        side = 1.0 if coef[2] >= 0 else -1.0
+    else:
+        side = 1.0
+    out = np.array(z, dtype=np.float64, copy=True)
+    out[rows, cols] = zv + grade_change * along + side * cross_slope_change * across
+    return out
+
+
+def edit_layer(scenario: MitigationScenario, layer: str, *, base, out, operating, segments,
+               rut_depth=None) -> dict:
+    """Write the scenario's copy of one working raster (``surface``, ``mpd_mm``, ``mannings_n``, ``operating``).
+
+    Returns a summary (cells edited, the change) for the log.
+    """
+    import rasterio
+
+    if layer not in LAYERS:
+        raise InvalidArgumentError(f"layer '{layer}' must be one of {LAYERS}")
+    if layer not in scenario.touched_layers():
+        raise InvalidArgumentError(f"scenario '{scenario.name}' does not change {layer}.tif "
+                                   f"(it changes {sorted(scenario.touched_layers()) or 'nothing'})")
+    mask = section_mask(scenario, operating=operating, segments=segments)
+    c = scenario.changes
+    with rasterio.open(base) as src:
+        if (src.height, src.width) != mask.shape:
+            raise DataFileError(f"'{base}' ({src.height} x {src.width}) is not on the grid of '{operating}' "
+                                f"({mask.shape[0]} x {mask.shape[1]}); rerun the workflow")
+        transform = src.transform
+        first = (src.descriptions[0] or "band1")
+    edits: dict[str, np.ndarray] = {}
+    if layer == "surface":
+        with rasterio.open(base) as src:
+            z = src.read(1, masked=True).astype(np.float64).filled(np.nan)
+        if c.get("fill_ruts"):
+            if rut_depth is None:
+                raise InvalidArgumentError("fill_ruts needs the run's rut_depth_mm.tif (--rut-depth)")
+            with rasterio.open(rut_depth) as src:
+                rut = src.read(1, masked=True).astype(np.float64).filled(np.nan)
+            add = np.where(mask & np.isfinite(rut) & (rut > 0), rut / 1000.0, 0.0)
+            z = z + add
+        if c.get("cross_slope_change") or c.get("grade_change"):
+            with rasterio.open(operating) as src:
+                hx, hy = _band(src, "heading_x"), _band(src, "heading_y")
+            z = tilt(z, mask, transform, hx, hy, cross_slope_change=float(c.get("cross_slope_change", 0.0)),
+                     grade_change=float(c.get("grade_change", 0.0)))
+        edits[first] = z
+    elif layer in ("mpd_mm", "mannings_n"):
+        with rasterio.open(base) as src:
+            v = src.read(1, masked=True).astype(np.float64).filled(np.nan)
+        edits[first] = np.where(mask, float(c[layer]), v)
+    else:
+        with rasterio.open(base) as src:
+            speed, code = _band(src, "speed_kmh"), _band(src, "surface_code")
+        lane = mask & np.isfinite(speed)
+        if "speed_kmh" in c:
+            edits["speed_kmh"] = np.where(lane, float(c["speed_kmh"]), speed)
+        elif "speed_change_kmh" in c:
+            edits["speed_kmh"] = np.where(lane, np.maximum(speed + float(c["speed_change_kmh"]), 0.0), speed)
+        if "f60" in c:
+            edits["surface_code"] = np.where(lane & np.isfinite(code), code + F60_CODE_OFFSET, code)
+    _copy_with(base, out, edits)
+    summary = {"scenario": scenario.name, "layer": layer, "cells": int(mask.sum()), "changes": c}
+    log.info("mitigation %s: %s.tif edited on %d cells (%s)", scenario.name, layer, int(mask.sum()), c)
+    return summary
+
+
+# --- the comparison -----------------------------------------------------------------------
+
+def _segment_means(risk, seg_grid, n_ids, band="hydroplaning_risk"):
+    import rasterio
+
+    with rasterio.open(risk) as src:
+        hr = _band(src, band)
+    if hr.shape != seg_grid.shape:
+        raise DataFileError(f"'{risk}' is not on the grid of operating.tif; rerun the mitigation scenario")
+    ok = np.isfinite(seg_grid) & (seg_grid >= 0) & np.isfinite(hr)
+    ids = seg_grid[ok].astype(np.int64)
+    count = np.bincount(ids, minlength=n_ids)
+    total = np.bincount(ids, hr[ok], minlength=n_ids)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan), count
+
+
+def mitigation_table(base_risk, scenario_risks: dict, *, operating, segments, scenarios: list[MitigationScenario]):
+    """One row per scenario × road section: H_R mean before and after, and what the change buys.
+
+    Columns: ``scenario``, ``segment_id``, ``road_id``, ``direction``, ``lane_index``,
+    ``station_from_m``, ``station_to_m``, ``lane_km`` (the section's length, km, one
+    lane), ``in_section`` (the scenario edits cells of it), ``hr_mean_before``,
+    ``hr_mean_after`` (mean H_R over the section's cells, probability per pass, the
+    primary scenario of risk.tif — the ``hr_mean`` of risk.gpkg's segments),
+    ``delta_hr_mean`` = after − before (negative: risk removed), ``risk_removed_lane_km``
+    = −delta × lane_km, ``exposures_removed_per_year`` (lane AADT × 365 × −delta; NaN
+    without traffic), and per scenario ``treated_lane_km`` (lane-km of the sections it
+    edits), ``risk_removed_per_lane_km`` (Σ risk_removed_lane_km over every section —
+    downstream ones too — / treated_lane_km) and ``rank`` (1 = the scenario that removes
+    most risk per treated lane-km). Also returns the per-scenario summary.
+    """
+    import geopandas as gpd
+    import pandas as pd
+    import rasterio
+
+    from hydrorisk_gis.ops.aggregate import DAYS_PER_YEAR
+
+    segs = gpd.read_file(segments)
+    with rasterio.open(operating) as src:
+        seg_grid = _band(src, "segment_id")
+    n_ids = int(max(np.nanmax(seg_grid) if np.isfinite(seg_grid).any() else 0, segs["segment_id"].max())) + 1
+    before, count = _segment_means(base_risk, seg_grid, n_ids)
+    sid = segs["segment_id"].to_numpy(np.int64)
+    lane_km = (segs["station_to_m"].to_numpy(float) - segs["station_from_m"].to_numpy(float)) / 1000.0
+    if "length_m" in segs.columns:
+        lane_km = segs["length_m"].to_numpy(float) / 1000.0
+    lane_aadt = (pd.to_numeric(segs["lane_aadt"], errors="coerce").to_numpy(float) if "lane_aadt" in segs.columns
+                 else np.full(len(segs), np.nan))
+    keys = [c for c in ("road_id", "direction", "lane_index", "station_from_m", "station_to_m") if c in segs.columns]
+    frames, summary = [], []
+    for sc in scenarios:
+        after, _ = _segment_means(scenario_risks[sc.name], seg_grid, n_ids)
+        mask = section_mask(sc, operating=operating, segments=segments)
+        edited = np.unique(seg_grid[mask & np.isfinite(seg_grid) & (seg_grid >= 0)].astype(np.int64))
+        f = segs[["segment_id", *keys]].copy()
+        f.insert(0, "scenario", sc.name)
+        f["lane_km"] = lane_km
+        f["in_section"] = np.isin(sid, edited)
+        f["hr_mean_before"] = before[sid]
+        f["hr_mean_after"] = after[sid]
+        f["delta_hr_mean"] = f["hr_mean_after"] - f["hr_mean_before"]
+        f["risk_removed_lane_km"] = -f["delta_hr_mean"] * f["lane_km"]
+        f["exposures_removed_per_year"] = -f["delta_hr_mean"] * lane_aadt * DAYS_PER_YEAR
+        f["geometry"] = segs.geometry.to_numpy()
+        f = f[count[sid] > 0]
+        treated = float(f.loc[f["in_section"], "lane_km"].sum())
+        removed = float(np.nansum(f["risk_removed_lane_km"]))
+        summary.append({"scenario": sc.name, "changes": json.dumps(sc.changes, sort_keys=True),
+                        "section": json.dumps({k: v for k, v in vars(sc.section).items() if v is not None}),
+                        "reruns": ",".join(sc.reruns()), "treated_lane_km": treated,
+                        "risk_removed_lane_km": removed,
+                        "risk_removed_per_lane_km": removed / treated if treated > 0 else np.nan,
+                        "exposures_removed_per_year": float(np.nansum(f["exposures_removed_per_year"]))
+                        if np.isfinite(f["exposures_removed_per_year"]).any() else np.nan,
+                        "sections_worse": int((f["delta_hr_mean"] > 1e-12).sum())})
+        frames.append(f)
+    summ = pd.DataFrame(summary)
+    if len(summ):
+        order = summ["risk_removed_per_lane_km"].fillna(-np.inf).rank(ascending=False, method="first")
+        summ["rank"] = order.astype(int)
+        summ = summ.sort_values("rank").reset_index(drop=True)
+    table = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    if len(table):
+        per = dict(zip(summ["scenario"], summ["risk_removed_per_lane_km"]))
+        rank = dict(zip(summ["scenario"], summ["rank"]))
+        table["risk_removed_per_lane_km"] = table["scenario"].map(per)
+        table["rank"] = table["scenario"].map(rank).astype(int)
+        table = table.sort_values(["rank", "risk_removed_lane_km", "segment_id"],
+                                  ascending=[True, False, True]).reset_index(drop=True)
+        table = gpd.GeoDataFrame(table, geometry="geometry", crs=segs.crs)
+    return table, summ
+
+
+def write_mitigation(table, summary, *, gpkg, csv=None) -> None:
+    """mitigation.gpkg (layers ``mitigation``, ``mitigation_summary``) and a CSV without geometry."""
+    import pyogrio
+
+    from hydrorisk_gis.io.atomic import atomic_output
+
+    with atomic_output(gpkg) as tmp:
+        if len(table):
+            pyogrio.write_dataframe(table, tmp, layer="mitigation", driver="GPKG")
+        pyogrio.write_dataframe(summary, tmp, layer="mitigation_summary", driver="GPKG",
+                                append=bool(len(table)))
+    if csv is not None:
+        with atomic_output(csv) as tmp:
+            table.drop(columns="geometry").to_csv(tmp, index=False, float_format="%.6g")
+
+
+def mitigation_figure(summary, table, path) -> None:
+    """Bar chart: risk removed per treated lane-km by scenario, and the change per section."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hydrorisk_gis.io.atomic import atomic_output
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    ax = axes[0]
+    if len(summary):
+        ax.barh(summary["scenario"][::-1], summary["risk_removed_per_lane_km"][::-1], color="tab:green")
+    ax.set_xlabel("H_R removed per treated lane-km (probability per pass · lane-km / lane-km)")
+    ax.set_title("Mitigation scenarios, ranked")
+    ax = axes[1]
+    for name, group in table.groupby("scenario", sort=False) if len(table) else []:
+        g = group.sort_values("station_from_m")
+        ax.plot(g["station_from_m"], g["delta_hr_mean"], ".", ms=3, label=name)
+    ax.axhline(0, color="0.5", lw=0.8)
+    ax.set_xlabel("station (m)")
+    ax.set_ylabel("Δ H_R mean per section (after − before)")
+    ax.set_title("Change per section (negative = risk removed)")
+    if len(table):
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
