@@ -33,6 +33,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "figures": ("figures", "Draw the report figures (H_P vs PM, WFT map, PE/PM, risk map, hotspots)."),
     "calibrate": ("calibrate", "Fit alpha, beta of Eq. 8 (and a scale) to wet-weather crashes by maximum likelihood."),
     "demo-crashes": ("demo_crashes", "Draw the demo's synthetic wet-crash file from a finished run at a stated truth."),
+    "mitigation": ("mitigation", "Mitigation what-ifs: edit a run's rasters along a section; compare H_R per section."),
+    "uncertainty": ("uncertainty", "Monte Carlo bands of H_R per section (hr_p5/p50/p95) and hotspot-rank stability."),
     "split": ("split", "Cut a road network into parts (statewide runs), or write one part's network."),
     "merge": ("merge", "Merge the parts of a split run: one risk GeoPackage, network-wide ranks, raster mosaics."),
 }
