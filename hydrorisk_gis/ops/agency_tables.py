@@ -207,6 +207,19 @@ def tidy_numbers(table: pd.DataFrame) -> pd.DataFrame:
     return table
 
 
+def _in_units_with_mileposts(table: pd.DataFrame, units: str, milepost_units: str | None, *,
+                             anchors: tuple[str, ...]) -> pd.DataFrame:
+    """*table* in *units* (:func:`to_unit_system`), with the mileposts in *milepost_units* (from its
+    ``station_from_m`` / ``station_to_m``, when it has both) after the first of *anchors* it has, or
+    after its first column; its numbers tidied (:func:`tidy_numbers`)."""
+    stations = (table.get("station_from_m"), table.get("station_to_m"))
+    table = to_unit_system(table, units)
+    if stations[0] is not None and stations[1] is not None:
+        anchor = next(c for c in (*anchors, table.columns[0]) if c in table.columns)
+        table = _add_mileposts(table, stations, milepost_units, after=anchor)
+    return tidy_numbers(table)
+
+
 def _ordered(frame: pd.DataFrame, lead: tuple[str, ...]) -> pd.DataFrame:
     first = [c for c in lead if c in frame.columns]
     return frame[first + [c for c in frame.columns if c not in first]]
@@ -261,13 +274,8 @@ def segments_table(segments, *, crs=None, units: str = "si", milepost_units: str
     order = {"road_id": True, "direction": False, "lane_index": True, "station_from_m": True, "segment_id": True}
     sort = [c for c in order if c in table.columns]
     table = table.sort_values(sort, ascending=[order[c] for c in sort], kind="stable").reset_index(drop=True)
-    stations = (table.get("station_from_m"), table.get("station_to_m"))
-    table = to_unit_system(table, units)
-    if stations[0] is not None and stations[1] is not None:
-        anchor = next(c for c in ("lane_index", "direction", "road_id", "segment_id", table.columns[0])
-                      if c in table.columns)
-        table = _add_mileposts(table, stations, milepost_units, after=anchor)
-    return tidy_numbers(table)
+    return _in_units_with_mileposts(table, units, milepost_units,
+                                    anchors=("lane_index", "direction", "road_id", "segment_id"))
 
 
 def hotspots_table(hotspots, *, crs=None, units: str = "si", milepost_units: str | None = None) -> pd.DataFrame:
@@ -307,10 +315,4 @@ def hotspots_table(hotspots, *, crs=None, units: str = "si", milepost_units: str
     table = _ordered(table, _HOTSPOT_LEAD)
     if "rank" in table.columns:
         table = table.sort_values("rank", kind="stable").reset_index(drop=True)
-    stations = (table.get("station_from_m"), table.get("station_to_m"))
-    table = to_unit_system(table, units)
-    if stations[0] is not None and stations[1] is not None:
-        anchor = next(c for c in ("lane_index", "direction", "road_id", "rank", table.columns[0])
-                      if c in table.columns)
-        table = _add_mileposts(table, stations, milepost_units, after=anchor)
-    return tidy_numbers(table)
+    return _in_units_with_mileposts(table, units, milepost_units, anchors=("lane_index", "direction", "road_id", "rank"))
