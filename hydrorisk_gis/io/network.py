@@ -593,14 +593,7 @@ def parse_lanes(value, *, rule: str = "higher") -> int | None:
     if isinstance(value, (bool, np.bool_)):
         return None
     tokens = value.split(";") if isinstance(value, str) else [value]
-    numbers = []
-    for token in tokens:
-        try:
-            number = float(str(token).strip().replace(",", ".")) if isinstance(token, str) else float(token)
-        except (TypeError, ValueError):
-            continue
-        if math.isfinite(number) and number >= 1 and number.is_integer():
-            numbers.append(int(number))
+    numbers = [int(n) for n in map(_parse_number, tokens) if n is not None and n >= 1 and n.is_integer()]
     return int(_pick(numbers, rule)) if numbers else None
 
 
@@ -1133,13 +1126,9 @@ def read_network(path: str | os.PathLike, *, working_crs, layer: str | None = No
 
     path = Path(path)
     osm = is_osm(path)
-    overrides = [attribute_map]
-    if speed_units is not None:
-        overrides.append({"speed_units": speed_units})
-    amap = resolve_attribute_map(*overrides, base=OSM_ATTRIBUTE_MAP if osm else None)
+    amap = _map_with(attribute_map, speed_units, base=OSM_ATTRIBUTE_MAP if osm else None)
     opts = _options_with(options, default_lane_width_m, default_shoulder_width_m, default_lanes_total)
-    tag_keys = [amap[k] for k in COLUMN_FIELDS if amap[k]] + ["junction"]
-    frame, layer_name, where = _read_frame(path, layer, what="network", polygons=False, tag_keys=tag_keys)
+    frame, layer_name, where = _read_frame(path, layer, what="network", polygons=False, tag_keys=_tag_keys(amap))
     if osm and amap["speed_units"] == "mph":
         log.warning("network %s: speed_units is mph, but OpenStreetMap's bare maxspeed numbers are km/h; "
                     "set network.speed_units to null unless these data really hold mph", where)
@@ -1191,10 +1180,7 @@ def read_network(path: str | os.PathLike, *, working_crs, layer: str | None = No
     parts = parts.to_crs(working_crs)
     length = parts.geometry.length.to_numpy()
     degenerate = ~(length > 1e-6) | parts.geometry.is_empty.to_numpy()
-    for i in np.flatnonzero(degenerate):
-        dropped.append({"source_row": int(parts["source_row"].iat[i]), "road_id": str(parts["road_id"].iat[i]),
-                        "reason": "zero-length line part"})
-    parts = parts[~degenerate].reset_index(drop=True)
+    parts = _without(parts, degenerate, dropped, reason="zero-length line part")
     _log_dropped(dropped, where, "network")
     if len(parts) == 0:
         raise ConfigError(f"network {where} has no usable line geometry ({len(dropped)} dropped: "
@@ -1205,9 +1191,35 @@ def read_network(path: str | os.PathLike, *, working_crs, layer: str | None = No
     parts = parts[order]
     log.info("network %s: %d feature(s) -> %d line part(s), %d dropped, %s -> %s", where, n, len(parts), len(dropped),
              source_crs, parts.crs.to_string())
-    return NetworkData(roads=parts, source=f"{path}" + (f":{layer_name}" if layer_name else ""),
+    return NetworkData(roads=parts, source=_source_text(path, layer_name),
                        source_crs=source_crs, attribute_map=amap, dropped=dropped, defaults_applied=report,
                        filtered=filtered)
+
+
+def _map_with(attribute_map, speed_units, **resolve) -> dict:
+    """:func:`resolve_attribute_map` of *attribute_map* with *speed_units* (when given) on top."""
+    overrides = [attribute_map]
+    if speed_units is not None:
+        overrides.append({"speed_units": speed_units})
+    return resolve_attribute_map(*overrides, **resolve)
+
+
+def _tag_keys(amap: dict) -> list[str]:
+    """The OSM tags a reader wants as columns: the mapped ones and ``junction``."""
+    return [amap[k] for k in COLUMN_FIELDS if amap[k]] + ["junction"]
+
+
+def _source_text(path, layer_name) -> str:
+    """``PATH`` or ``PATH:LAYER``, as the readers name their source."""
+    return f"{path}" + (f":{layer_name}" if layer_name else "")
+
+
+def _without(frame, drop, dropped: list, *, reason: str):
+    """*frame* without the rows where *drop* is true, each recorded in *dropped* with *reason*."""
+    for i in np.flatnonzero(drop):
+        dropped.append({"source_row": int(frame["source_row"].iat[i]), "road_id": str(frame["road_id"].iat[i]),
+                        "reason": reason})
+    return frame[~drop].reset_index(drop=True)
 
 
 def _options_with(options, lane_width_m=None, shoulder_width_m=None, lanes_total=None) -> dict:
@@ -1292,14 +1304,11 @@ def read_pavement_polygons(path: str | os.PathLike, *, working_crs, layer: str |
 
     path = Path(path)
     osm = is_osm(path)
-    overrides = [attribute_map]
-    if speed_units is not None:
-        overrides.append({"speed_units": speed_units})
-    amap = resolve_attribute_map(*overrides, source="attribute map of the pavement polygons",
-                                 base=OSM_POLYGON_ATTRIBUTE_MAP if osm else POLYGON_ATTRIBUTE_MAP)
+    amap = _map_with(attribute_map, speed_units, source="attribute map of the pavement polygons",
+                     base=OSM_POLYGON_ATTRIBUTE_MAP if osm else POLYGON_ATTRIBUTE_MAP)
     opts = _options_with(options, default_lane_width_m, default_shoulder_width_m)
-    tag_keys = [amap[k] for k in COLUMN_FIELDS if amap[k]] + ["junction"]
-    frame, layer_name, where = _read_frame(path, layer, what="pavement polygons", polygons=True, tag_keys=tag_keys)
+    frame, layer_name, where = _read_frame(path, layer, what="pavement polygons", polygons=True,
+                                           tag_keys=_tag_keys(amap))
     filtered = {}
     if osm:
         has_area = frame[amap["road_class"]].notna().to_numpy() if amap["road_class"] in frame.columns else \
@@ -1323,18 +1332,14 @@ def read_pavement_polygons(path: str | os.PathLike, *, working_crs, layer: str |
     gdf = gdf[gdf.geometry.geom_type == "Polygon"].reset_index(drop=True)
     source_crs = frame.crs.to_string()
     gdf = gdf.to_crs(working_crs)
-    tiny = ~(gdf.geometry.area.to_numpy() > 1e-6)
-    for i in np.flatnonzero(tiny):
-        dropped.append({"source_row": int(gdf["source_row"].iat[i]), "road_id": str(gdf["road_id"].iat[i]),
-                        "reason": "zero-area polygon part"})
-    gdf = gdf[~tiny].reset_index(drop=True)
+    gdf = _without(gdf, ~(gdf.geometry.area.to_numpy() > 1e-6), dropped, reason="zero-area polygon part")
     _log_dropped(dropped, where, "pavement polygons")
     if len(gdf) == 0:
         raise ConfigError(f"pavement polygons {where} have no usable polygon ({len(dropped)} dropped); "
                           "give Polygon or MultiPolygon features")
     log.info("pavement polygons %s: %d feature(s) -> %d polygon(s), %.0f m² in %s", where, len(frame), len(gdf),
              float(gdf.geometry.area.sum()), gdf.crs.to_string())
-    return PavementPolygons(polygons=gdf, source=f"{path}" + (f":{layer_name}" if layer_name else ""),
+    return PavementPolygons(polygons=gdf, source=_source_text(path, layer_name),
                             source_crs=source_crs, attribute_map=amap, options=opts, dropped=dropped,
                             defaults_applied=report, filtered=filtered)
 
