@@ -700,23 +700,12 @@ def _expand(field: np.ndarray, step: int, shape, active) -> np.ndarray:
 
 def _check_scalar(name, value, *, low=None, high=None, low_open=True, hint=""):
     """*value* as a float, checked finite and within (low, high] ([low, high] with
-    ``low_open=False``); :class:`InvalidArgumentError` naming *name* otherwise."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InvalidArgumentError(f"{name} must be a number, got {value!r}") from None
-    ok = math.isfinite(v)
-    if ok and low is not None:
-        ok = v > low if low_open else v >= low
-    if ok and high is not None:
-        ok = v <= high
-    if not ok:
-        lo = "" if low is None else (f"> {low}" if low_open else f">= {low}")
-        hi = "" if high is None else f"<= {high}"
-        rng = " and ".join(x for x in (lo, hi) if x)
-        msg = f"{name} must be {rng}, got {value!r}"
-        raise InvalidArgumentError(msg + (f"; {hint}" if hint else ""))
-    return v
+    ``low_open=False``) by the package's one value check, :func:`hydrorisk_gis.errors.check_range`."""
+    from hydrorisk_gis.errors import check_range
+
+    if np.ndim(value) != 0:
+        raise InvalidArgumentError(f"{name} must be a number, got an array of shape {np.shape(value)}")
+    return float(check_range(name, value, lower=low, lower_inclusive=not low_open, upper=high, hint=hint))
 
 
 def checked_run_parameters(*, dx_m, theta, cfl, steady_tol, max_simulated_s, duration_s):

@@ -114,75 +114,8 @@ def in32nds_to_mm(depth_32nds):
     return _f(depth_32nds) * MM_PER_IN / 32.0
 
 
-# --- argument checks shared by the kernels (private) ---------------------------------
+# --- argument checks shared by the kernels ------------------------------------------
 
-
-def _check_range(name, value, *, lower=None, lower_inclusive=True, upper=None,
-                 upper_inclusive=True, allow_nan=False, hint=""):
-    """Raise :class:`~hydrorisk_gis.errors.InvalidArgumentError` unless every element of
-    *value* lies in the stated range.
-
-    NaN is rejected unless *allow_nan* (cells outside the pavement carry NaN and pass
-    through the kernels); infinities are rejected unless a bound is open on that side.
-    The message names the argument, the first bad value and its index, and the fix.
-    Returns the value as a float array.
-    """
-    from hydrorisk_gis.errors import InvalidArgumentError
-
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidArgumentError(
-            f"{name} must be a number or an array of numbers, got {value!r}"
-            + (f"; {hint}" if hint else "")) from None
-    if _passes(arr, lower, lower_inclusive, upper, upper_inclusive, allow_nan):
-        return arr
-    ok = np.ones(arr.shape, dtype=bool)
-    nan = np.isnan(arr)
-    with np.errstate(invalid="ignore"):
-        if lower is not None:
-            ok &= (arr >= lower) if lower_inclusive else (arr > lower)
-        else:
-            ok &= arr > -np.inf
-        if upper is not None:
-            ok &= (arr <= upper) if upper_inclusive else (arr < upper)
-        else:
-            ok &= arr < np.inf
-    if allow_nan:
-        ok |= nan
-    if not np.all(ok):
-        bad = np.argwhere(~ok)[0] if arr.ndim else ()
-        shown = arr[tuple(bad)] if arr.ndim else float(arr)
-        where = f" at index {tuple(int(i) for i in bad)}" if arr.ndim else ""
-        parts = []
-        if lower is not None:
-            parts.append((">= " if lower_inclusive else "> ") + repr(lower))
-        if upper is not None:
-            parts.append(("<= " if upper_inclusive else "< ") + repr(upper))
-        bound = " and ".join(parts) if parts else "finite"
-        if lower is not None or upper is not None:
-            bound = "finite and " + bound if not allow_nan else bound
-        msg = f"{name} must be {bound}, got {float(shown)!r}{where}"
-        if hint:
-            msg += f"; {hint}"
-        raise InvalidArgumentError(msg)
-    return arr
-
-
-def _passes(arr, lower, lower_inclusive, upper, upper_inclusive, allow_nan):
-    """Fast check (a few vectorised passes, no index bookkeeping) used before the
-    detailed one that builds the message."""
-    with np.errstate(invalid="ignore"):
-        if not allow_nan and np.isnan(arr).any():
-            return False
-        if lower is None:
-            if (arr == -np.inf).any():
-                return False
-        elif (arr < lower).any() if lower_inclusive else (arr <= lower).any():
-            return False
-        if upper is None:
-            if (arr == np.inf).any():
-                return False
-        elif (arr > upper).any() if upper_inclusive else (arr >= upper).any():
-            return False
-    return True
+#: The kernels' argument check is the package's one value check below the commands
+#: (:func:`hydrorisk_gis.errors.check_range`; the command line's is commands/options.py).
+from hydrorisk_gis.errors import check_range as _check_range  # noqa: E402
