@@ -144,7 +144,7 @@ def run_surface(*, dem_paths, scan_paths=(), scan_crs=None, scan_classes=None, s
     from hydrorisk_gis.io.dem import read_dem, read_raster_on_grid
     from hydrorisk_gis.io.pointcloud import read_scan_points
     from hydrorisk_gis.io.rasters import write_raster
-    from hydrorisk_gis.io.grid import grid_from_vector_extent, working_grid
+    from hydrorisk_gis.io.grid import grid_from_vector_extent, require_grid_fits_memory, working_grid
     from hydrorisk_gis.ops.surface import fill_small_gaps, fuse, grid_points, measure_offset
     from hydrorisk_gis.ops.texture import mpd_from_points, rut_depth_raster
 
@@ -169,6 +169,7 @@ def run_surface(*, dem_paths, scan_paths=(), scan_crs=None, scan_classes=None, s
         grid = working_grid(bounds, crs=grid_crs, resolution_m=resolution_m)
     log.info("working grid %d x %d cells at %g m in %s, bounds %s", grid.width, grid.height, grid.resolution_m,
              grid.crs.to_string(), tuple(round(b, 3) for b in grid.bounds))
+    require_grid_fits_memory(grid, rule="surface")  # an absurd grid is refused here, with the estimate
 
     if dem_paths:
         dem = read_dem(dem_paths, grid, vertical_units=vertical_units)

@@ -211,6 +211,13 @@ def read_raster_on_grid(paths, grid: GridSpec, *, vertical_units: str | None = N
                         block = vrt.read(1, window=Window(c, r, w, h)).astype(np.float64)
                         if src.nodata is not None and not math.isnan(src.nodata):
                             block[block == src.nodata] = np.nan
+                        if np.isinf(block).any():  # not nodata: a damaged or mis-exported file
+                            i, j = (int(v[0]) for v in np.nonzero(np.isinf(block)))
+                            x, y = grid.transform * (c + j + 0.5, r + i + 0.5)
+                            raise DataFileError(
+                                f"{what} '{path}' holds infinite values (the first near x={x:.1f}, y={y:.1f} in "
+                                f"{grid.crs.to_string()}); mark them as nodata (e.g. gdal_calc.py -A '{path}' "
+                                "--calc 'where(isinf(A), -9999, A)' --NoDataValue -9999) or re-export the file")
                         target = z[r:r + h, c:c + w]
                         take = np.isnan(target) & np.isfinite(block)
                         target[take] = block[take] * factor

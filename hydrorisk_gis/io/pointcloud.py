@@ -151,6 +151,22 @@ def _open_las(path: Path):
         raise DataFileError(f"scan '{path}' is not a LAS/LAZ file laspy can read ({exc})") from None
 
 
+def _chunks(reader, chunk_size: int, path: Path):
+    """The reader's point chunks; a file cut short or damaged is one :class:`DataFileError` naming it."""
+    chunks = reader.chunk_iterator(chunk_size)
+    while True:
+        try:
+            chunk = next(chunks)
+        except StopIteration:
+            return
+        except Exception as exc:  # lazrs.LazrsError, laspy.errors.LaspyException, a short read's ValueError
+            raise DataFileError(f"scan '{path}' is damaged or incomplete: its points cannot be read ({exc}); "
+                                "copy or export the file again") from None
+        if len(chunk) == 0:
+            return
+        yield chunk
+
+
 def header_crs(header):
     """The pyproj CRS in a LAS header (WKT preferred, then GeoTIFF keys), or None."""
     try:
@@ -257,7 +273,7 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
             file_selected = 0
             xmin = ymin = np.inf
             xmax = ymax = -np.inf
-            for chunk in reader.chunk_iterator(int(chunk_size)):
+            for chunk in _chunks(reader, int(chunk_size), path):
                 n = len(chunk)
                 total_read += n
                 keep = np.ones(n, dtype=bool)

@@ -161,6 +161,11 @@ def _route(surface: SurfaceInput, grid: TileGrid, dx: float, scratch: Scratch, *
     # pass 0: surface (mask applied) into scratch
     def load(t: Tile):
         z, domain = surface.read(t.window)
+        bad = np.isinf(z) & surface.mask_domain(t.window)
+        if bad.any():  # not nodata: a damaged or mis-exported surface
+            i, j = (int(v[0]) for v in np.nonzero(bad))
+            raise DataFileError(f"SURFACE '{surface.path}' holds infinite heights (the first at row {t.r0 + i}, "
+                                f"column {t.c0 + j}); mark them as nodata or rebuild it with hydrorisk surface")
         z[~domain] = np.nan
         z_arr.write(t.r0, t.c0, z)
         return PerimeterStore.perimeter_of(z), int(np.isfinite(z).sum())
