@@ -13,7 +13,9 @@ import time
 import click
 
 from hydrorisk_gis.commands import options
-from hydrorisk_gis.ops.wft.options import DEFAULT_HYBRID_PAD_M, DEFAULT_HYBRID_WFT_MM, DEFAULT_MANNINGS_N, SOLVERS
+from hydrorisk_gis.ops.wft.options import (DEFAULT_HYBRID_MAX_WINDOW_CELLS, DEFAULT_HYBRID_PAD_M,
+                                           DEFAULT_HYBRID_WFT_MM, DEFAULT_MANNINGS_N, DEFAULT_MAX_SIMULATED_S,
+                                           DEFAULT_STEADY_TOL, SOLVERS)
 
 log = logging.getLogger(__name__)
 
@@ -50,9 +52,19 @@ log = logging.getLogger(__name__)
               help="Hybrid: kinematic WFT (mm) above which a cell gets a dynamic window.")
 @click.option("--hybrid-pad-m", type=float, default=DEFAULT_HYBRID_PAD_M, show_default=True,
               help="Hybrid: padding (m) of each dynamic window beyond its hot cells (>= 1.5 m).")
+@click.option("--hybrid-max-window-cells", type=options.Number(int, low=1, what="cells", example="40000"),
+              default=DEFAULT_HYBRID_MAX_WINDOW_CELLS, show_default=True,
+              help="Hybrid: most cells (padding included) of one dynamic window; a larger one is split.")
+@click.option("--max-simulated-s", type=options.POSITIVE, default=DEFAULT_MAX_SIMULATED_S, show_default=True,
+              help="Dynamic, hybrid: cap (s) on the simulated time of a run to steady state.")
+@click.option("--steady-tol", type=options.Number(float, low=0.0, low_open=True, high=1.0, high_open=True,
+                                                 example="0.001"),
+              default=DEFAULT_STEADY_TOL, show_default=True,
+              help="Dynamic, hybrid: steady when |outflow - rain| / rain stays below this.")
 @click.option("--report", "report", type=click.Path(dir_okay=False), default=None, help="REPORT.json to write.")
 def command(surface, output, intensity_mm_h, solver, mannings_n, mpd_mm, mask, routing, duration_s, tile_size,
-            workers, min_slope, depth_out, velocity, laminar, hybrid_wft_mm, hybrid_pad_m, report):
+            workers, min_slope, depth_out, velocity, laminar, hybrid_wft_mm, hybrid_pad_m, hybrid_max_window_cells,
+            max_simulated_s, steady_tol, report):
     """Water film thickness on SURFACE (a GDAL raster in a projected CRS in metres) for one intensity."""
     from hydrorisk_gis.io.atomic import atomic_output, check_writable
     from hydrorisk_gis.ops import wft as ops
@@ -62,7 +74,9 @@ def command(surface, output, intensity_mm_h, solver, mannings_n, mpd_mm, mask, r
     options = ops.WftOptions(intensity_mm_h=intensity_mm_h, solver=solver, mannings_n=mannings_n, mpd_mm=mpd_mm,
                              duration_s=duration_s, tile_size=tile_size, workers=workers, min_slope=min_slope,
                              velocity=velocity, regime="laminar" if laminar else "manning",
-                             hybrid_wft_mm=hybrid_wft_mm, hybrid_pad_m=hybrid_pad_m)
+                             hybrid_wft_mm=hybrid_wft_mm, hybrid_pad_m=hybrid_pad_m,
+                             hybrid_max_window_cells=hybrid_max_window_cells, max_simulated_s=max_simulated_s,
+                             steady_tol=steady_tol)
     if report is not None:
         # the report is written only when the rasters are: one failure, no output at all
         with atomic_output(report) as tmp_report:

@@ -77,7 +77,10 @@ rule wft:
         tile_size=config["wft"]["tile_size"],
         velocity=opt("--velocity", config["wft"]["velocity"]),
         hybrid=(f"--hybrid-wft-mm {config['wft']['hybrid_wft_mm']} --hybrid-pad-m {config['wft']['hybrid_pad_m']}"
+                f" --hybrid-max-window-cells {config['wft']['hybrid_max_window_cells']}"
                 if config["wft"]["solver"] == "hybrid" else ""),
+        steady=(f"--max-simulated-s {config['wft']['max_simulated_s']} --steady-tol {config['wft']['steady_tol']}"
+                if config["wft"]["solver"] in ("dynamic", "hybrid") else ""),
     threads: THREADS_SOLVE
     resources:
         mem_mb=MEM_MB["wft"],
@@ -91,4 +94,4 @@ rule wft:
         "hydrorisk wft {input.surface} -o {output.wft} --intensity {params.intensity} --solver {params.solver}"
         " {params.routing} {params.mask} --mannings-n {input.mannings_n} --mpd-mm {input.mpd}"
         " {params.duration} --tile-size {params.tile_size} --workers {threads}"
-        " {params.velocity} {params.hybrid} --depth-out {output.depth} --report {output.report} > {log} 2>&1"
+        " {params.velocity} {params.hybrid} {params.steady} --depth-out {output.depth} --report {output.report} > {log} 2>&1"

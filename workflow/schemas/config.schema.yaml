@@ -410,6 +410,22 @@ properties:
         minimum: 1.5
         default: 3.0
         description: Hybrid solver - padding (m) around each hot-spot window, dropped from the result (its cut edge drains freely).
+      hybrid_max_window_cells:
+        type: integer
+        minimum: 1
+        default: 40000
+        description: Hybrid solver - most cells (padding included) of one dynamic window; a larger window is split into pieces with their own padding (at least (2 x padding + 1)^2 cells; docs/wft.md).
+      max_simulated_s:
+        type: number
+        exclusiveMinimum: 0
+        default: 3600.0
+        description: Dynamic and hybrid solvers - cap (s) on the simulated time of a run to steady state (hydrorisk wft --max-simulated-s).
+      steady_tol:
+        type: number
+        exclusiveMinimum: 0
+        exclusiveMaximum: 1
+        default: 0.001
+        description: Dynamic and hybrid solvers - steady state when |outflow - rain| / rain stays below this (hydrorisk wft --steady-tol).
       use_mask:
         type: boolean
         default: true
@@ -826,3 +842,33 @@ properties:
         maximum: 256
         default: 2
         description: Threads of the potential stage.
+
+  dask:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: >-
+      How the per-cell stages (potential, risk, rain-classes) run their tiles (docs/architecture.md,
+      "One recipe for a stage over tiles"). The outputs are the same byte for byte whatever is chosen.
+    properties:
+      scheduler:
+        type: string
+        pattern: "^(threads|local-cluster|[a-z]+://.+)$"
+        default: threads
+        description: >-
+          threads (Dask's threaded scheduler inside the rule's job, the rule's threads), local-cluster
+          (a dask.distributed LocalCluster of that many process workers, each limited to memory_limit)
+          or the address of a running dask scheduler (tcp://host:8786), e.g. one started by dask-jobqueue.
+      memory_limit:
+        type: string
+        pattern: "^(auto|[0-9.]+ *([kKMGT]i?B)?)$"
+        default: auto
+        description: Memory per process worker of local-cluster (e.g. 2GB; auto = the machine's memory / workers).
+      tile_cols:
+        type: integer
+        minimum: 0
+        maximum: 1048576
+        default: 512
+        description: >-
+          Columns per tile of the potential and risk stages (0 = the full width of the grid; the rows
+          per tile are risk.block_rows). Tiles without a travel-lane cell are skipped and written as nodata.

@@ -12,9 +12,15 @@ costs thousands of steps per steady state. ``--solver hybrid`` (:func:`solve_hyb
 3. groups them into windows: hot cells closer than two paddings are one group
    (``scipy.ndimage.label`` of the hot mask dilated by the padding); each group's
    bounding box is padded by ``hybrid_pad_m`` and clipped to the grid; overlapping
-   rectangles are merged until none overlap;
-4. runs the dynamic solver on each window to steady state with the same rain, n and
-   mask. Cells outside the window are outside its domain (free outfall at the window
+   rectangles are merged until none overlap; a window of more than
+   ``hybrid_max_window_cells`` cells (padding included) is split into pieces whose
+   interiors tile its interior, each with its own padding (:func:`split_window`), and
+   the pieces without a hot cell in their interior are dropped — so no window holds
+   the whole grid (one unsplit window covered 193 k cells of a real DTM and ran past
+   300 s); each window's cost (cells, estimated steps, :class:`WindowCost`) is logged
+   before it runs, and its progress about every 10 s while it runs;
+4. runs the dynamic solver on each window to steady state (``max_simulated_s``,
+   ``steady_tol``) with the same rain, n and mask. Cells outside the window are outside its domain (free outfall at the window
    edge); the water that the kinematic solution brings across the window edge from
    upstream is added as a source in the window's edge cells (the kinematic discharge
    per unit width ``i·a`` of the outside neighbour, projected on the face normal,
@@ -28,8 +34,8 @@ The padding keeps the cut-edge artefact of the free outfall (docs/wft_dynamic.md
 
 The mass balance reported is the kinematic steady balance (``volume_basis`` says so);
 each window's own dynamic balance is reported as ``hybrid_window_mass_balance_max``.
-The window step holds the whole WFT grid in memory (float32, 4 bytes × cells per
-band); the windows themselves are small.
+The window step holds the whole WFT grid in memory (float64, 8 bytes × cells per
+band, a few bands); the windows themselves are at most ``hybrid_max_window_cells``.
 """
 
 from __future__ import annotations
@@ -48,9 +54,11 @@ from scipy import ndimage
 from hydrorisk_gis.errors import InvalidArgumentError
 from hydrorisk_gis.io.rasters import write_raster
 from hydrorisk_gis.io.windows import read_window, read_window_bands
-from hydrorisk_gis.kernels.shallow_water import run_local_inertial
+from hydrorisk_gis.kernels.shallow_water import STEADY_SUSTAIN_FRACTION, run_local_inertial
+from hydrorisk_gis.kernels.units import STANDARD_GRAVITY_M_S2
 from hydrorisk_gis.ops.tiling import Tile
 from hydrorisk_gis.ops.wft.options import REFERENCE_DURATION_S, WftJob, film_mm
+from hydrorisk_gis.ops.wft.progress import SolverProgress, not_steady_advice
 from hydrorisk_gis.ops.wft.routing import compute_routing, job_min_slope, write_routing
 from hydrorisk_gis.ops.wft.steady import solve_steady
 
@@ -58,6 +66,8 @@ log = logging.getLogger(__name__)
 
 #: Cells inside the window edge where the upstream inflow is injected.
 INFLOW_INSET_CELLS = 2
+#: Courant number of the dynamic windows (``run_local_inertial``'s default), for the cost estimate.
+WINDOW_CFL = 0.4
 
 
 @dataclass(frozen=True)
@@ -78,6 +88,11 @@ class Window:
         return slice(self.r0, self.r1), slice(self.c0, self.c1)
 
     @property
+    def cells(self) -> int:
+        """Cells of the window (rows × columns, padding included)."""
+        return (self.r1 - self.r0) * (self.c1 - self.c0)
+
+    @property
     def interior_slices(self):
         """The interior, in the window's own coordinates."""
         return (slice(self.ir0 - self.r0, self.ir1 - self.r0), slice(self.ic0 - self.c0, self.ic1 - self.c0))
@@ -87,8 +102,8 @@ def _overlap(a, b) -> bool:
     return a[0] < b[1] and b[0] < a[1] and a[2] < b[3] and b[2] < a[3]
 
 
-def hot_windows(hot: np.ndarray, *, pad_cells: int) -> list[Window]:
-    """Padded, merged, non-overlapping rectangles around the hot cells.
+def hot_windows(hot: np.ndarray, *, pad_cells: int, max_cells: int | None = None) -> list[Window]:
+    """Padded, merged rectangles around the hot cells, split to at most *max_cells*.
 
     Parameters
     ----------
@@ -97,13 +112,17 @@ def hot_windows(hot: np.ndarray, *, pad_cells: int) -> list[Window]:
     pad_cells : int
         Padding (cells) added on every side of a group's bounding box, then clipped
         to the grid.
+    max_cells : int, optional
+        Most cells (rows × columns, padding included) of one window; a larger one is
+        split (:func:`split_window`) and the pieces whose interior holds no hot cell
+        are dropped. None: no cap.
 
     Returns
     -------
     list of Window
-        Windows that do not overlap; each interior is the window minus its padding
-        (none removed on a side on the grid edge) and contains every hot cell of the
-        window.
+        Windows whose interiors do not overlap (the padding of split pieces does);
+        each interior is the window minus its padding (none removed on a side on the
+        grid edge), and the interiors together contain every hot cell.
     """
     hot = np.asarray(hot, dtype=bool)
     if not hot.any():
@@ -143,8 +162,110 @@ def hot_windows(hot: np.ndarray, *, pad_cells: int) -> list[Window]:
         ir1 = r1 if r1 == nrows else r1 - pad
         ic0 = c0 if c0 == 0 else c0 + pad
         ic1 = c1 if c1 == ncols else c1 - pad
-        windows.append(Window(r0, r1, c0, c1, ir0, max(ir0, ir1), ic0, max(ic0, ic1)))
+        win = Window(r0, r1, c0, c1, ir0, max(ir0, ir1), ic0, max(ic0, ic1))
+        if max_cells is None or win.cells <= max_cells:
+            windows.append(win)
+            continue
+        windows.extend(piece for piece in split_window(win, max_cells=max_cells, pad_cells=pad, shape=hot.shape)
+                       if hot[piece.ir0:piece.ir1, piece.ic0:piece.ic1].any())
     return windows
+
+
+def min_window_cells(pad_cells: int) -> int:
+    """The smallest useful cap on a window's cells: one interior cell and its padding, (2·pad + 1)²."""
+    return (2 * int(pad_cells) + 1) ** 2
+
+
+def split_window(window: Window, *, max_cells: int, pad_cells: int, shape) -> list[Window]:
+    """Split *window* into pieces of at most *max_cells* cells whose interiors tile its interior.
+
+    The interior (``ir0:ir1, ic0:ic1``) is cut into ``nr × nc`` near-equal blocks, the
+    fewest blocks for which a block plus ``pad_cells`` on every side (clipped to the
+    grid of *shape*) has at most *max_cells* cells; each block is the interior of its
+    piece, so the cut edges of a piece lie in its padding, as a window's own edges do.
+
+    Raises
+    ------
+    InvalidArgumentError
+        When *max_cells* < (2·pad + 1)², the smallest window that holds one interior cell.
+    """
+    pad = int(pad_cells)
+    if max_cells < min_window_cells(pad):
+        raise InvalidArgumentError(f"--hybrid-max-window-cells must be at least (2 x padding + 1)^2 = "
+                                   f"{min_window_cells(pad)} cells for a padding of {pad} cells, got {max_cells}; "
+                                   "raise it or lower --hybrid-pad-m")
+    nrows, ncols = shape
+    height, width = window.ir1 - window.ir0, window.ic1 - window.ic0
+    if height == 0 or width == 0:
+        return []
+    best = None
+    for n_r in range(1, height + 1):
+        rows_per = -(-height // n_r)
+        cols_per = max_cells // (rows_per + 2 * pad) - 2 * pad
+        if cols_per < 1:
+            continue
+        n_c = -(-width // cols_per)
+        key = (n_r * n_c, abs(rows_per - min(width, cols_per)))  # fewest pieces, then the squarest
+        if best is None or key < best[0]:
+            best = (key, n_r, n_c)
+    _, n_r, n_c = best
+    row_cuts = [window.ir0 + (height * k) // n_r for k in range(n_r + 1)]
+    col_cuts = [window.ic0 + (width * k) // n_c for k in range(n_c + 1)]
+    pieces = []
+    for a0, a1 in zip(row_cuts[:-1], row_cuts[1:]):
+        for b0, b1 in zip(col_cuts[:-1], col_cuts[1:]):
+            pieces.append(Window(max(0, a0 - pad), min(nrows, a1 + pad), max(0, b0 - pad), min(ncols, b1 + pad),
+                                 a0, a1, b0, b1))
+    return pieces
+
+
+@dataclass(frozen=True)
+class WindowCost:
+    """The estimated cost of one window's dynamic run to steady state.
+
+    ``simulated_s`` ≈ (8/5)·(S/Q)·(1 + sustain fraction): the equilibrium time of a
+    kinematic-wave plane with Manning friction, t_e = h_L / i, written with its
+    steady storage S = (5/8)·h_L·L per unit width (h ∝ x^(3/5)) and supply Q = i·L, so
+    t_e = (8/5)·S/Q whatever the length and slope (kinematic-wave theory, e.g. Chow,
+    Maidment & Mays 1988, Applied Hydrology §9.6); S (m³) is the kinematic solution's
+    storage in the window, Q (m³/s) its rain plus the edge inflow; the sustain
+    fraction is the steady-state test's (``RunLedger``); capped at
+    ``max_simulated_s``. The dynamic run approaches steady state asymptotically and
+    took 1.3–1.8× this on the flat test grid (docs/wft.md). ``time_step_s`` = α·Δx / (u + √(g·h)) with the
+    kinematic solution's largest depth and speed in the window (DESIGN §4.2).
+    """
+
+    cells: int
+    domain_cells: int
+    simulated_s: float
+    time_step_s: float
+
+    @property
+    def steps(self) -> int:
+        """Estimated time steps."""
+        return int(math.ceil(self.simulated_s / self.time_step_s)) if self.time_step_s > 0 else 0
+
+    @property
+    def cell_updates(self) -> int:
+        """Estimated cell updates (cells × steps), the measure of the work."""
+        return self.cells * self.steps
+
+
+def estimate_window_cost(window: Window, wdom, depth_m, speed_m_s, supply_m3_s: float, *, dx_m: float,
+                         steady_tol: float, max_simulated_s: float, cfl: float = WINDOW_CFL) -> WindowCost:
+    """:class:`WindowCost` of *window* from the kinematic depth (m) and speed (m/s) on its
+    domain *wdom* and the water it receives (m³/s)."""
+    storage = float(np.sum(np.where(wdom, depth_m, 0.0))) * dx_m * dx_m
+    h_max = float(np.max(np.where(wdom, depth_m, 0.0))) if wdom.any() else 0.0
+    u_max = float(np.max(np.where(wdom, speed_m_s, 0.0))) if wdom.any() else 0.0
+    if supply_m3_s > 0 and storage > 0:
+        simulated = 1.6 * storage / supply_m3_s * (1.0 + STEADY_SUSTAIN_FRACTION)
+    else:
+        simulated = max_simulated_s
+    celerity = u_max + math.sqrt(STANDARD_GRAVITY_M_S2 * h_max)
+    dt = cfl * dx_m / celerity if celerity > 0 else 0.0
+    return WindowCost(cells=(window.r1 - window.r0) * (window.c1 - window.c0), domain_cells=int(wdom.sum()),
+                      simulated_s=min(simulated, max_simulated_s), time_step_s=dt)
 
 
 def edge_inflow_m3_s(window: Window, domain, sca_m, flow_dir_rad, *, rain_m_s: float, dx_m: float,
@@ -225,6 +346,13 @@ def solve_hybrid(job: WftJob, *, inflow: bool = True, inset_cells: int = INFLOW_
     if options.regime != "manning":
         raise InvalidArgumentError("--laminar does not apply to --solver hybrid (the dynamic solver is Manning "
                                    "only); drop --laminar or use --solver kinematic")
+    dx = float(surface.dx_m)
+    pad_cells = int(math.ceil(hybrid_pad_m / dx - 1e-9))
+    max_cells = int(options.hybrid_max_window_cells)
+    if max_cells < min_window_cells(pad_cells):
+        raise InvalidArgumentError(f"--hybrid-max-window-cells must be at least (2 x padding + 1)^2 = "
+                                   f"{min_window_cells(pad_cells)} cells for --hybrid-pad-m {hybrid_pad_m:g} at "
+                                   f"{dx:g} m cells, got {max_cells}; raise it or lower --hybrid-pad-m")
     names = job.band_names
     with tempfile.TemporaryDirectory(prefix="hybrid_", dir=job.scratch_dir) as tmp:
         tmp = Path(tmp)
@@ -255,11 +383,16 @@ def solve_hybrid(job: WftJob, *, inflow: bool = True, inset_cells: int = INFLOW_
     z, domain = surface.read()
     domain &= np.isfinite(bands["wft_mm"])
     hot = domain & ((bands["wft_mm"] > hybrid_wft_mm) | flag)
-    dx = float(surface.dx_m)
-    pad_cells = int(math.ceil(hybrid_pad_m / dx - 1e-9))
-    windows = hot_windows(hot, pad_cells=pad_cells)
+    windows = hot_windows(hot, pad_cells=pad_cells, max_cells=max_cells)
     rain_m_s = options.rain_m_s
-    log.info("hybrid: %d hot cells in %d window(s), padding %d cells", int(hot.sum()), len(windows), pad_cells)
+    unsplit = len(hot_windows(hot, pad_cells=pad_cells))
+    log.info("hybrid: %d hot cells in %d window(s) of at most %d cells (%d before the split), padding %d cells",
+             int(hot.sum()), len(windows), max_cells, unsplit, pad_cells)
+    kin_depth = depth.copy()  # the kinematic depth and speed q/h (m, m/s), for the cost estimates
+    with np.errstate(invalid="ignore", divide="ignore"):
+        kin_speed = np.where(domain & (depth > 0), rain_m_s * (sca + 0.5 * dx) / np.where(depth > 0, depth, 1.0),
+                             0.0)
+    estimated_updates = 0
     dyn_start = time.perf_counter()
     replaced = 0
     window_cells = 0
@@ -273,13 +406,27 @@ def solve_hybrid(job: WftJob, *, inflow: bool = True, inset_cells: int = INFLOW_
         window = Tile(0, 0, win.r0, win.r1, win.c0, win.c1).window
         n = job.mannings_n.read(window, wdom)
         rain = rain_m_s
+        supply = rain_m_s * int(wdom.sum()) * dx * dx
         if inflow:
             source = edge_inflow_m3_s(win, domain, sca, fdir, rain_m_s=rain_m_s, dx_m=dx, inset_cells=inset_cells)
             if source.any():
                 rain = np.where(wdom, rain_m_s + source / (dx * dx), 0.0)
+                supply += float(source.sum())
+        cost = estimate_window_cost(win, wdom, kin_depth[win.slices], kin_speed[win.slices], supply, dx_m=dx,
+                                    steady_tol=options.steady_tol, max_simulated_s=options.max_simulated_s)
+        estimated_updates += cost.cell_updates
+        log.info("hybrid: window %d/%d rows %d:%d cols %d:%d: %d cells (%d in the domain), about %d steps "
+                 "estimated (%.0f s to steady state at dt %.2g s; %.2g cell updates)", k + 1, len(windows), win.r0,
+                 win.r1, win.c0, win.c1, cost.cells, cost.domain_cells, cost.steps, cost.simulated_s,
+                 cost.time_step_s, cost.cell_updates)
+        label = f"hybrid window {k + 1}/{len(windows)}"
         res = run_local_inertial(np.where(wdom, z[win.slices], np.nan), dx_m=dx, rain_m_s=rain,
                                  mannings_n=np.where(wdom, n, 1.0) if np.ndim(n) else n, mask=wdom,
-                                 threads=options.workers)
+                                 threads=options.workers, steady_tol=options.steady_tol,
+                                 max_simulated_s=options.max_simulated_s,
+                                 progress=SolverProgress(label, duration_s=None,
+                                                         max_simulated_s=options.max_simulated_s,
+                                                         steady_tol=options.steady_tol))
         wft_w = film_mm(res.depth_m, job.texture_depth_mm(window, wdom), wdom)
         inner = win.interior_slices
         idom = wdom[inner]
@@ -296,10 +443,14 @@ def solve_hybrid(job: WftJob, *, inflow: bool = True, inset_cells: int = INFLOW_
         steps += res.steps
         not_steady += 0 if res.steady_state else 1
         mb_max = max(mb_max, abs(res.mass_balance_error))
-        log.info("hybrid: window %d/%d rows %d:%d cols %d:%d, %d cells, %d steps, %.1f s simulated%s", k + 1,
-                 len(windows), win.r0, win.r1, win.c0, win.c1, int(wdom.sum()), res.steps, res.simulated_s,
-                 "" if res.steady_state else " (not steady)")
+        log.info("hybrid: window %d/%d: %d steps (%d estimated), %.1f s simulated%s", k + 1, len(windows),
+                 res.steps, cost.steps, res.simulated_s, "" if res.steady_state else " (not steady)")
     dyn_wall = time.perf_counter() - dyn_start
+    if not_steady:
+        report["steady_state_advice"] = not_steady_advice(max_simulated_s=options.max_simulated_s,
+                                                          steady_tol=options.steady_tol)
+        log.warning("hybrid: %d of %d window(s) reached no steady state; %s", not_steady, len(windows),
+                    report["steady_state_advice"])
     tags = {"solver": "hybrid", "intensity_mm_h": repr(options.intensity_mm_h),
             "hybrid_wft_mm": repr(hybrid_wft_mm), "hybrid_pad_m": repr(hybrid_pad_m)}
     out_bands = {name: np.where(domain, bands[name], np.nan) for name in names}
@@ -322,6 +473,12 @@ def solve_hybrid(job: WftJob, *, inflow: bool = True, inset_cells: int = INFLOW_
         "hybrid_dynamic_wall_s": dyn_wall,
         "hybrid_dynamic_steps": steps,
         "hybrid_windows_not_steady": not_steady,
+        "hybrid_max_window_cells": max_cells,
+        "hybrid_windows_before_split": unsplit,
+        "hybrid_largest_window_cells": max((w.cells for w in windows), default=0),
+        "hybrid_estimated_cell_updates": estimated_updates,
+        "max_simulated_s": options.max_simulated_s,
+        "steady_tol": options.steady_tol,
         "hybrid_window_mass_balance_max": mb_max,
         "hybrid_wft_mm": hybrid_wft_mm,
         "hybrid_pad_m": hybrid_pad_m,
