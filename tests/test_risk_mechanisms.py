@@ -18,8 +18,9 @@ import numpy as np
 import pytest
 
 from hydrorisk_gis.errors import InvalidArgumentError
-from hydrorisk_gis.ops.risk import (MECHANISMS, PotentialInputs, Scenario, SurfaceType, WftClass, evaluate_cells,
-                                    parse_scenario, risk_band_names, risk_by_mechanism)
+from hydrorisk_gis.kernels.friction import MECHANISMS
+from hydrorisk_gis.ops.potential import PotentialInputs, Scenario, SurfaceType, WftClass, evaluate_cells, parse_scenario
+from hydrorisk_gis.ops.risk import risk_band_names, risk_by_mechanism
 
 
 def test_mechanism_codes_are_the_agreed_ones():

@@ -19,7 +19,7 @@ import pytest
 
 from hydrorisk_gis.errors import InvalidArgumentError
 from hydrorisk_gis.kernels.operating import speed_quadrature
-from hydrorisk_gis.ops.risk import PotentialInputs, Scenario, SurfaceType, WftClass, evaluate_cells
+from hydrorisk_gis.ops.potential import PotentialInputs, Scenario, SurfaceType, WftClass, evaluate_cells
 
 FLEET = {"classes": [
     {"name": "car", "share": 0.9, "tire_pressure_kpa": 207.0, "tread_depth_mm": 7.0, "speed_factor": 1.0,

@@ -6,8 +6,9 @@ import time
 
 import click
 
-from hydrorisk_gis.ops.risk import (DEFAULT_FOOTPRINT_LENGTH_M, DEFAULT_FOOTPRINT_WIDTH_M, DEFAULT_SPEED_NODES,
-                                    DEFAULT_SPEED_SD_KMH)
+from hydrorisk_gis.commands import options
+from hydrorisk_gis.ops.potential import (DEFAULT_FOOTPRINT_LENGTH_M, DEFAULT_FOOTPRINT_WIDTH_M, DEFAULT_SPEED_NODES,
+                                         DEFAULT_SPEED_SD_KMH)
 
 @click.command(name="potential")
 @click.option("--operating", required=True, type=click.Path(dir_okay=False),
@@ -46,9 +47,12 @@ from hydrorisk_gis.ops.risk import (DEFAULT_FOOTPRINT_LENGTH_M, DEFAULT_FOOTPRIN
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="potential.tif")
 @click.option("--block-rows", type=int, default=256, show_default=True, help="Rows per block (bounds memory).")
 @click.option("--workers", type=int, default=1, show_default=True, help="Threads over row blocks.")
+@options.tile_cols
+@options.scheduler
+@options.memory_limit
 def command(operating, surface, mpd, wft, fleet_path, surface_types, scenarios, vp_model, tangent, peak_slip_ratio,
             wet_grip_max_mm, footprint_length_m, footprint_width_m, speed_sd_kmh, speed_quantiles, output,
-            block_rows, workers):
+            block_rows, workers, tile_cols, scheduler, memory_limit):
     """Hydroplaning potential H_P (Eq. 8) of every vehicle class in every WFT class.
 
     Writes OUTPUT with bands hp__<scenario>__<vehicle>__<wft class> (wft class 'dry'
@@ -61,8 +65,9 @@ def command(operating, surface, mpd, wft, fleet_path, surface_types, scenarios, 
 
     from hydrorisk_gis.errors import InvalidArgumentError
     from hydrorisk_gis.ops.fleet import load_fleet_json
-    from hydrorisk_gis.ops.risk import (PotentialInputs, WftClass, parse_scenario, parse_surface_type,
-                                        potential_raster)
+    from hydrorisk_gis.ops.blocks import parse_scheduler
+    from hydrorisk_gis.ops.potential import (PotentialInputs, WftClass, parse_scenario, parse_surface_type,
+                                             potential_raster)
 
     t0 = time.perf_counter()
     from hydrorisk_gis.io.atomic import check_writable
@@ -92,7 +97,8 @@ def command(operating, surface, mpd, wft, fleet_path, surface_types, scenarios, 
                              footprint_width_m=footprint_width_m, speed_sd_kmh=speed_sd_kmh,
                              speed_quantiles=speed_quantiles)
     inputs.check()
-    summary = potential_raster(output, inputs, block_rows=block_rows, workers=workers)
+    runner = parse_scheduler(scheduler, workers=workers, memory_limit=memory_limit)
+    summary = potential_raster(output, inputs, block_rows=block_rows, tile_cols=tile_cols, scheduler=runner)
     click.echo(f"potential: {summary['cells']} pavement cells x {len(summary['vehicles'])} vehicle classes x "
                f"{len(classes)} WFT classes x {len(scen)} scenarios; {time.perf_counter() - t0:.1f} s -> {output}",
                err=True)

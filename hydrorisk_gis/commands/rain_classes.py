@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from hydrorisk_gis.commands import options
+
 
 @click.command(name="rain-classes")
 @click.argument("rasters", nargs=-1, type=click.Path(dir_okay=False))
@@ -53,10 +55,12 @@ import click
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="rain_classes.tif")
 @click.option("--json", "json_path", required=True, type=click.Path(dir_okay=False), help="rain_classes.json")
 @click.option("--block-rows", type=int, default=512, show_default=True, help="Rows per processing block.")
-@click.option("--workers", type=int, default=1, show_default=True, help="Accepted for symmetry; the stage is light.")
+@options.workers
+@options.scheduler
+@options.memory_limit
 def command(rasters, like, class_specs, wet_hours, annual_rainfall, hours_table, fmt, recurrence, duration, routing,
             mannings_n, mask, tc_percentile, tc_recurrence_years, quantity, units, series, source_crs, output,
-            json_path, block_rows, workers):
+            json_path, block_rows, workers, scheduler, memory_limit):
     """Probabilities of the dry class and each rain class per cell, P(W|S).
 
     RASTERS: rainfall-frequency rasters of several recurrence intervals — NOAA Atlas
@@ -71,11 +75,13 @@ def command(rasters, like, class_specs, wet_hours, annual_rainfall, hours_table,
     from hydrorisk_gis.io.atomic import check_writable
     from hydrorisk_gis.io.noaa import NOAA_NAME, group_by_duration, read_frequency_set
     from hydrorisk_gis.io.rasters import read_grid_spec, require_projected_metres
+    from hydrorisk_gis.ops.blocks import parse_scheduler
     from hydrorisk_gis.ops.rain import (ClimateValue, parse_class, pavement_tc_factor, rain_classes_raster,
                                         select_duration, site_intensity_mm_h)
 
     t0 = time.perf_counter()
     check_writable(output, json_path)
+    runner = parse_scheduler(scheduler, workers=workers, memory_limit=memory_limit)
     grid = read_grid_spec(like, what="working-grid raster (--like)")
     require_projected_metres(grid.crs, where=f"working-grid raster '{like}'")
     classes = [parse_class(s) for s in class_specs]
@@ -140,7 +146,7 @@ def command(rasters, like, class_specs, wet_hours, annual_rainfall, hours_table,
                                                   "tc_min": tc["factor_min"] * intensity ** -0.4}])
     summary = rain_classes_raster(output, json_path, grid=grid, classes=classes, grids=grids, source_meta=meta,
                                   wet_hours=wet_hours, annual_rainfall_mm=annual, hours_per_year=hours,
-                                  duration_selection=selection, block_rows=block_rows)
+                                  duration_selection=selection, block_rows=block_rows, scheduler=runner)
     means = ", ".join(f"{c['name']} {c['hours_per_year']:.3g} h" for c in summary["classes"])
     extra = ""
     if summary["method"] == "frequency":

@@ -6,6 +6,8 @@ import time
 
 import click
 
+from hydrorisk_gis.commands import options
+
 
 @click.command(name="risk")
 @click.option("--potential", required=True, type=click.Path(dir_okay=False), help="potential.tif from `hydrorisk potential`.")
@@ -22,9 +24,21 @@ import click
               help="Also write the worst cells in the report's PE/PM form (work/worst_cells.json).")
 @click.option("--block-rows", type=int, default=256, show_default=True,
               help="Raster rows per processing block (bounds memory).")
-@click.option("--workers", type=int, default=1, show_default=True, help="Accepted for symmetry; the stage is I/O bound.")
+@options.workers
+@options.tile_cols
+@options.scheduler
+@options.memory_limit
+@click.option("--operating", type=click.Path(dir_okay=False), default=None,
+              help="operating.tif that potential.tif was computed from (checked against its record; the worst cells "
+                   "are recomputed from it).")
+@click.option("--surface", type=click.Path(dir_okay=False), default=None,
+              help="surface.tif that potential.tif was computed from (checked against its record).")
+@click.option("--mpd", type=click.Path(dir_okay=False), default=None,
+              help="mpd_mm.tif that potential.tif was computed from (checked against its record).")
+@click.option("--wft", "wft", multiple=True, nargs=2, type=(str, click.Path(dir_okay=False)), metavar="NAME PATH",
+              help="WFT raster of each rain class that potential.tif was computed from (checked against its record).")
 def command(potential, rain_classes, primary, worst_cells, rank_worst_by, output, json_path, worst_json, block_rows,
-            workers):
+            workers, tile_cols, scheduler, memory_limit, operating, surface, mpd, wft):
     """H_R = sum over vehicles and WFT classes of H_P * P(V) * P(W|S), per cell and scenario.
 
     Writes OUTPUT with bands hydroplaning_risk (primary scenario) and its parts
@@ -36,7 +50,9 @@ def command(potential, rain_classes, primary, worst_cells, rank_worst_by, output
     mechanism, and the worst cells.
     """
     from hydrorisk_gis.errors import InvalidArgumentError
-    from hydrorisk_gis.ops.risk import risk_raster
+    from hydrorisk_gis.ops.blocks import parse_scheduler
+    from hydrorisk_gis.ops.potential import read_potential_inputs
+    from hydrorisk_gis.ops.risk import check_recorded_inputs, risk_raster
 
     t0 = time.perf_counter()
     from hydrorisk_gis.io.atomic import check_writable
@@ -44,9 +60,13 @@ def command(potential, rain_classes, primary, worst_cells, rank_worst_by, output
     check_writable(output, json_path, worst_json)
     if worst_cells < 0 or block_rows < 1:
         raise InvalidArgumentError(f"--worst-cells must be >= 0 and --block-rows >= 1, got {worst_cells}, {block_rows}")
-    summary = risk_raster(output, json_path, potential=potential, rain_classes=rain_classes, primary=primary,
-                          worst_cells=worst_cells, block_rows=block_rows, worst_json_path=worst_json,
-                          rank_worst_by=rank_worst_by)
+    runner = parse_scheduler(scheduler, workers=workers, memory_limit=memory_limit)
+    inputs = read_potential_inputs(potential)
+    check_recorded_inputs(inputs, potential=potential, operating=operating, surface=surface, mpd=mpd,
+                          wft=dict(wft) if wft else None)
+    summary = risk_raster(output, json_path, potential=potential, rain_classes=rain_classes, inputs=inputs,
+                          primary=primary, worst_cells=worst_cells, block_rows=block_rows, worst_json_path=worst_json,
+                          rank_worst_by=rank_worst_by, tile_cols=tile_cols, scheduler=runner)
     p = summary["primary_scenario"]
     hr = summary["hydroplaning_risk"][p]
     click.echo(f"risk: {summary['cells']} pavement cells, H_R ({p}) mean {hr['mean']:.3g} (film {hr['mean_film']:.3g}, "

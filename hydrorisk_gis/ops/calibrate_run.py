@@ -1,7 +1,7 @@
 """Calibration of a finished run against a crash file (issue 13, item 1): the data side.
 
 :func:`exposure_table_from_run` recomputes the run's performance margins at every speed
-node (``ops.risk.evaluate_cells`` on the inputs stored in potential.tif) and bins them
+node (``ops.potential.evaluate_cells`` on the inputs stored in potential.tif) and bins them
 into an :class:`~hydrorisk_gis.ops.calibrate.ExposureTable` per road section;
 :func:`count_crashes` snaps the crashes (``io.crashes``) and counts the wet ones per
 section; :func:`calibrate_run` fits (``ops.calibrate.fit``) and writes calibration.json,
@@ -72,7 +72,7 @@ def exposure_table_from_run(run_dir, *, years: float, part: str = "wet", scenari
                             group_by: str = "section", block_rows: int = 64):
     """The run's expected passes by PM per group (:class:`ExposureTable`) and its segments.
 
-    PM is recomputed at every speed node with ``ops.risk.evaluate_cells`` from the
+    PM is recomputed at every speed node with ``ops.potential.evaluate_cells`` from the
     inputs stored in potential.tif (the file keeps H_P, not PM per class), for one
     scenario (default: the primary, the first).
 
@@ -104,7 +104,7 @@ def exposure_table_from_run(run_dir, *, years: float, part: str = "wet", scenari
     from scipy import sparse
 
     from hydrorisk_gis.ops.aggregate import DAYS_PER_YEAR
-    from hydrorisk_gis.ops.risk import evaluate_cells, load_block, read_potential_inputs
+    from hydrorisk_gis.ops.potential import evaluate_cells, load_block, read_potential_inputs
 
     check_part(part)
     if group_by not in GROUP_BY:
@@ -429,7 +429,7 @@ def write_calibrated_fleet(path, potential, result: CalibrationResult) -> None:
     import pandas as pd
 
     from hydrorisk_gis.io.atomic import atomic_output
-    from hydrorisk_gis.ops.risk import read_potential_inputs
+    from hydrorisk_gis.ops.potential import read_potential_inputs
 
     fleet = read_potential_inputs(potential).fleet
     source = fleet.get("source")

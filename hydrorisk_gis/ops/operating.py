@@ -46,12 +46,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hydrorisk_gis.errors import ConfigError, GridMismatchError, InvalidArgumentError, check_positive
+from hydrorisk_gis.io.contracts import OPERATING
 
 log = logging.getLogger(__name__)
 
-#: Band names of ``operating.tif`` in file order (docs/architecture.md).
-OPERATING_BANDS = ("heading_x", "heading_y", "curvature_1_m", "speed_kmh", "lane_index", "direction",
-                   "segment_id", "surface_code", "station_m")
+#: Band names of ``operating.tif`` in file order: its contract (``io.contracts.OPERATING``), the one definition.
+OPERATING_BANDS = OPERATING.names
 
 #: Default integer codes of surface-type strings (upper-case) written to the
 #: ``surface_code`` band.  DGAC dense-graded asphalt concrete, OGAC open-graded

@@ -37,7 +37,8 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +54,7 @@ from hydrorisk_gis.io.rasters import GridSpec, gtiff_profile, open_raster, read_
 from hydrorisk_gis.kernels.rain_climate import (HEC22_KINEMATIC_SI, HOURS_PER_YEAR, RainClass, RainClimate,  # noqa: F401
                                                 exceedance_rates, fit_rain_climate, kinematic_tc_min, nearest_duration,
                                                 parse_class, validate_classes)
+from hydrorisk_gis.ops.blocks import Scheduler, TileRunner, plan_tiles, run_row_blocks
 
 log = logging.getLogger(__name__)
 
@@ -400,14 +402,106 @@ def select_duration(groups: dict[float, list[Path]], *, mode, grid: GridSpec, tc
     return chosen, selection
 
 
+@dataclass(frozen=True)
+class RainTileSpec:
+    """What :func:`rain_tile` needs besides the tile (plain data: picklable)."""
+
+    grid: GridSpec
+    classes: tuple
+    band_names: tuple
+    method: str
+    hours_per_year: dict | None
+    annual: "ClimateValue | None"
+    wet: "ClimateValue | None"
+    grids: tuple
+    rates_per_yr: np.ndarray | None
+    duration_h: float | None
+
+
+def rain_tile(spec: RainTileSpec, tile) -> dict:
+    """One full-width row block of rain_classes.tif and its partial statistics (a task of ``ops.blocks``).
+
+    Returns ``values`` (float32, (bands, nr, width)) and the block's counts, sums,
+    minima, maxima and table range, which :func:`rain_classes_raster` adds up in row
+    order.
+    """
+    grid, classes, band_names, annual = spec.grid, list(spec.classes), list(spec.band_names), spec.annual
+    r0, nr = tile.r0, tile.nr
+    part = {"n_valid": 0, "table_range": None, "sums": {}, "mins": {}, "maxs": {}, "rain_sums": {},
+            "cell_sums": {}, "extremes": {}, "sum_error": 0.0}
+    if spec.method == "hours_table":
+        probs = hours_table_probabilities(classes, spec.hours_per_year, (nr, grid.width))
+        if annual is not None:
+            r_block = np.broadcast_to(annual.block(grid, row_off=r0, rows=nr), (nr, grid.width))
+    else:
+        grids = spec.grids
+        table = np.stack([resample_onto(g.intensity_mm_h, g.transform, g.crs, grid, row_off=r0, rows=nr)
+                          for g in grids])
+        with np.errstate(invalid="ignore"):
+            nonmono = np.all(np.isfinite(table), axis=0) & np.any(np.diff(table, axis=0) <= 0, axis=0)
+        if np.any(nonmono):
+            r, c = (int(v[0]) for v in np.nonzero(nonmono))
+            raise ConfigError(
+                f"after resampling, rainfall does not increase with recurrence interval at working-grid row "
+                f"{r0 + r}, column {c} ({[round(float(v), 3) for v in table[:, r, c]]} mm/h for "
+                f"{[g.recurrence_years for g in grids]} yr); check the rainfall files ("
+                + ", ".join(g.path.name for g in grids) + ")"
+            )
+        climate = fit_rain_climate(table, spec.rates_per_yr, duration_h=spec.duration_h,
+                                   wet_hours=spec.wet.block(grid, row_off=r0, rows=nr),
+                                   annual_rainfall_mm=annual.block(grid, row_off=r0, rows=nr), row_offset=r0)
+        detail = class_climate(classes, climate)
+        probs = {k: v["probability"] for k, v in detail.items()}
+        finite = np.all(np.isfinite(table), axis=0)
+        if np.any(finite):
+            part["table_range"] = (np.nanmin(table[:, finite], axis=1), np.nanmax(table[:, finite], axis=1))
+    stack = np.stack([probs[n] for n in band_names])
+    ok = np.all(np.isfinite(stack), axis=0)
+    part["n_valid"] = int(ok.sum())
+    if np.any(ok):
+        part["sum_error"] = float(np.max(np.abs(stack[:, ok].sum(axis=0) - 1.0)))
+        for n, band in zip(band_names, stack):
+            part["sums"][n] = float(band[ok].sum())
+            part["mins"][n] = float(band[ok].min())
+            part["maxs"][n] = float(band[ok].max())
+        hours = {n: stack[i][ok] * HOURS_PER_YEAR for i, n in enumerate(band_names)}
+        lower = sum(hours[f"p_{c.name}"] * c.lower_mm_h for c in classes)
+        cs, ex = part["cell_sums"], part["extremes"]
+        cs["lower"] = float(lower.sum())
+        r_ok = None
+        if spec.method == "frequency":
+            implied = sum(detail[n]["rainfall_mm"][ok] for n in band_names[1:])
+            r_ok = climate.annual_rainfall_mm[ok]
+            for n in band_names[1:]:
+                part["rain_sums"][n] = float(detail[n]["rainfall_mm"][ok].sum())
+            cs["implied"] = float(implied.sum())
+            cs["shape_c"] = float(climate.shape_c[ok].sum())
+            cs["tail"] = float(climate.tail_mm[ok].sum())
+            cs["wet"] = float(climate.wet_hours[ok].sum())
+            ex["shape_c_min"] = float(climate.shape_c[ok].min())
+            ex["shape_c_max"] = float(climate.shape_c[ok].max())
+            ex["implied_error_max"] = float(np.max(np.abs(implied - r_ok)))
+        elif annual is not None:
+            r_ok = r_block[ok]
+        if r_ok is not None:
+            cs["annual"] = float(r_ok.sum())
+            ex["annual_min"] = float(r_ok.min())
+            ex["annual_max"] = float(r_ok.max())
+            ex["lower_minus_annual_max"] = float(np.max(lower - r_ok))
+    part["values"] = stack.astype(np.float32)
+    return part
+
+
 def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: GridSpec, classes: list[RainClass],
                         grids: list[FrequencyGrid] | None = None, source_meta: dict | None = None,
                         wet_hours=None, annual_rainfall_mm=None, hours_per_year: dict[str, float] | None = None,
-                        duration_selection: dict | None = None, block_rows: int = 512) -> dict:
+                        duration_selection: dict | None = None, block_rows: int = 512, scheduler=None) -> dict:
     """Write ``rain_classes.tif`` (bands ``p_dry``, ``p_<k>``) and ``rain_classes.json``.
 
     Processes the working grid in row blocks (resampling each block from the sources),
-    so memory is bounded by ``block_rows × width × (intervals + classes)``.
+    so memory is bounded by ``block_rows × width × (intervals + classes)``; the blocks
+    are the tasks (:func:`rain_tile`) of the stage recipe :mod:`hydrorisk_gis.ops.blocks`,
+    run by *scheduler* (:class:`~hydrorisk_gis.ops.blocks.Scheduler`, default threads).
 
     Parameters
     ----------
@@ -464,76 +558,40 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
     # arrays the size of the frequency table)
     layers = len(band_names) + (6 * len(grids) if grids else 0)
     block_rows = max(1, min(block_rows, (1 << 22) // (layers * grid.width)))
+    spec = RainTileSpec(grid=grid, classes=tuple(classes), band_names=tuple(band_names), method=method,
+                        hours_per_year=hours_per_year, annual=annual, wet=wet if method == "frequency" else None,
+                        grids=tuple(grids or ()), rates_per_yr=lam,
+                        duration_h=duration_h if method == "frequency" else None)
+    # full-width row blocks: the summary sums below are added block by block (the JSON's last bits follow
+    # the blocks, docs/reliability.md), so the tiles stay the blocks of the row-block loop this replaced
+    blocks = plan_tiles(grid.height, grid.width, block_rows=block_rows, tile_cols=0)
     with atomic_output(out_path) as tmp:
         with rasterio.open(tmp, "w", **profile) as dst:
             for i, name in enumerate(band_names, start=1):
                 dst.set_band_description(i, name)
                 dst.set_band_unit(i, "probability")
-            for r0 in range(0, grid.height, block_rows):
-                nr = min(block_rows, grid.height - r0)
-                if method == "hours_table":
-                    probs = hours_table_probabilities(classes, hours_per_year, (nr, grid.width))
-                    if annual is not None:
-                        r_block = np.broadcast_to(annual.block(grid, row_off=r0, rows=nr), (nr, grid.width))
-                else:
-                    table = np.stack([resample_onto(g.intensity_mm_h, g.transform, g.crs, grid, row_off=r0, rows=nr)
-                                      for g in grids])
-                    with np.errstate(invalid="ignore"):
-                        nonmono = np.all(np.isfinite(table), axis=0) & np.any(np.diff(table, axis=0) <= 0, axis=0)
-                    if np.any(nonmono):
-                        r, c = (int(v[0]) for v in np.nonzero(nonmono))
-                        raise ConfigError(
-                            f"after resampling, rainfall does not increase with recurrence interval at working-grid row "
-                            f"{r0 + r}, column {c} ({[round(float(v), 3) for v in table[:, r, c]]} mm/h for "
-                            f"{[g.recurrence_years for g in grids]} yr); check the rainfall files ("
-                            + ", ".join(g.path.name for g in grids) + ")"
-                        )
-                    climate = fit_rain_climate(table, lam, duration_h=duration_h,
-                                               wet_hours=wet.block(grid, row_off=r0, rows=nr),
-                                               annual_rainfall_mm=annual.block(grid, row_off=r0, rows=nr), row_offset=r0)
-                    detail = class_climate(classes, climate)
-                    probs = {k: v["probability"] for k, v in detail.items()}
-                    finite = np.all(np.isfinite(table), axis=0)
-                    if np.any(finite):
-                        lo = np.nanmin(table[:, finite], axis=1)
-                        hi = np.nanmax(table[:, finite], axis=1)
+            with TileRunner(scheduler or Scheduler()) as runner:
+                for tiles, results in run_row_blocks(partial(rain_tile, spec), blocks, runner=runner,
+                                                     label="rain classes"):
+                    (tile,), (part,) = tiles, results
+                    n_valid += part["n_valid"]
+                    if part["n_valid"]:
+                        worst_sum_error = max(worst_sum_error, part["sum_error"])
+                        for n in band_names:
+                            sums[n] += part["sums"][n]
+                            mins[n] = min(mins[n], part["mins"][n])
+                            maxs[n] = max(maxs[n], part["maxs"][n])
+                        for n in rain_sums:
+                            rain_sums[n] += part["rain_sums"].get(n, 0.0)
+                        for k, v in part["cell_sums"].items():
+                            cell_sums[k] += v
+                        for k, v in part["extremes"].items():
+                            extremes[k] = (min if k.endswith("_min") else max)(extremes[k], v)
+                    if part["table_range"] is not None:
+                        lo, hi = part["table_range"]
                         table_ranges = (lo, hi) if table_ranges is None else (np.minimum(table_ranges[0], lo),
                                                                                np.maximum(table_ranges[1], hi))
-                stack = np.stack([probs[n] for n in band_names])
-                ok = np.all(np.isfinite(stack), axis=0)
-                n_valid += int(ok.sum())
-                if np.any(ok):
-                    worst_sum_error = max(worst_sum_error, float(np.max(np.abs(stack[:, ok].sum(axis=0) - 1.0))))
-                    for n, band in zip(band_names, stack):
-                        sums[n] += float(band[ok].sum())
-                        mins[n] = min(mins[n], float(band[ok].min()))
-                        maxs[n] = max(maxs[n], float(band[ok].max()))
-                    hours = {n: stack[i][ok] * HOURS_PER_YEAR for i, n in enumerate(band_names)}
-                    lower = sum(hours[f"p_{c.name}"] * c.lower_mm_h for c in classes)
-                    cell_sums["lower"] += float(lower.sum())
-                    if method == "frequency":
-                        implied = sum(detail[n]["rainfall_mm"][ok] for n in band_names[1:])
-                        r_ok = climate.annual_rainfall_mm[ok]
-                        for n in band_names[1:]:
-                            rain_sums[n] += float(detail[n]["rainfall_mm"][ok].sum())
-                        cell_sums["implied"] += float(implied.sum())
-                        cell_sums["shape_c"] += float(climate.shape_c[ok].sum())
-                        cell_sums["tail"] += float(climate.tail_mm[ok].sum())
-                        cell_sums["wet"] += float(climate.wet_hours[ok].sum())
-                        extremes["shape_c_min"] = min(extremes["shape_c_min"], float(climate.shape_c[ok].min()))
-                        extremes["shape_c_max"] = max(extremes["shape_c_max"], float(climate.shape_c[ok].max()))
-                        extremes["implied_error_max"] = max(extremes["implied_error_max"],
-                                                            float(np.max(np.abs(implied - r_ok))))
-                    elif annual is not None:
-                        r_ok = r_block[ok]
-                    if method == "frequency" or annual is not None:
-                        cell_sums["annual"] += float(r_ok.sum())
-                        extremes["annual_min"] = min(extremes["annual_min"], float(r_ok.min()))
-                        extremes["annual_max"] = max(extremes["annual_max"], float(r_ok.max()))
-                        extremes["lower_minus_annual_max"] = max(extremes["lower_minus_annual_max"],
-                                                                 float(np.max(lower - r_ok)))
-                dst.write(stack.astype(np.float32), window=Window(0, r0, grid.width, nr))
-                log.info("rain classes: rows %d-%d of %d", r0, r0 + nr, grid.height)
+                    dst.write(part["values"], window=Window(0, tile.r0, grid.width, tile.nr))
         if n_valid == 0:
             raise ConfigError(
                 "the rainfall-frequency rasters do not cover the working grid (no cell has every interval); "

@@ -14,7 +14,10 @@ rule potential:
     output:
         f"{WORK}/potential.tif",
     params:
-        wft=" ".join(f"--wft {name} {wft_path(name)} {RAIN_SPEED_FACTOR[name]:g}" for name in RAIN_NAMES),
+        # from the input list, so that the paths carry the job's wildcards (a part of a split run)
+        wft=lambda wildcards, input: " ".join(
+            f"--wft {n} {p} {RAIN_SPEED_FACTOR[n]:g}" for n, p in zip(RAIN_NAMES, input.wft)
+        ),
         surface_types=repeat(
             "--surface-type", [f"{t['code']}:{t['f60']:g}:{t['mu_dry']:g}:{t['name']}" for t in config["surface_types"]]
         ),
@@ -32,6 +35,8 @@ rule potential:
         f" --footprint-width-m {config['risk']['footprint_width_m']:g}",
         speed_spread=f"--speed-sd-kmh {config['risk']['speed_sd_kmh']:g}"
         f" --speed-quantiles {config['risk']['speed_quantiles']}",
+        dask=opt("--scheduler", config["dask"]["scheduler"]) + " " + opt("--memory-limit", config["dask"]["memory_limit"])
+        + " " + opt("--tile-cols", config["dask"]["tile_cols"]),
     threads: THREADS_POTENTIAL
     resources:
         mem_mb=MEM_MB["potential"],
@@ -46,4 +51,4 @@ rule potential:
         " --fleet {input.fleet} {params.wft} {params.surface_types} {params.scenarios}"
         " --vp-model {params.vp_model} --tangent-curvature {params.tangent} {params.friction} {params.footprint}"
         " {params.speed_spread} --block-rows {params.block_rows}"
-        " --workers {threads} -o {output} > {log} 2>&1"
+        " --workers {threads} {params.dask} -o {output} > {log} 2>&1"

@@ -7,6 +7,11 @@ rule risk:
     input:
         potential=f"{WORK}/potential.tif",
         rain=f"{WORK}/rain_classes.tif",
+        # the worst cells are recomputed from the files potential.tif was made of (the command checks they match)
+        operating=f"{WORK}/operating.tif",
+        surface=f"{WORK}/surface.tif",
+        mpd=f"{WORK}/mpd_mm.tif",
+        wft=[wft_path(name) for name in RAIN_NAMES],
     output:
         risk=f"{WORK}/risk.tif",
         summary=f"{WORK}/risk.json",
@@ -16,6 +21,10 @@ rule risk:
         worst_cells=config["risk"]["worst_cells"],
         rank_worst_by=config["risk"]["rank_worst_by"],
         block_rows=config["risk"]["block_rows"],
+        # from the input list, so that the paths carry the job's wildcards (a part of a split run)
+        wft=lambda wildcards, input: " ".join(f"--wft {n} {p}" for n, p in zip(RAIN_NAMES, input.wft)),
+        dask=opt("--scheduler", config["dask"]["scheduler"]) + " " + opt("--memory-limit", config["dask"]["memory_limit"])
+        + " " + opt("--tile-cols", config["dask"]["tile_cols"]),
     threads: 1
     resources:
         mem_mb=MEM_MB["risk"],
@@ -28,5 +37,6 @@ rule risk:
     shell:
         "hydrorisk risk --potential {input.potential} --rain-classes {input.rain} --primary {params.primary}"
         " --worst-cells {params.worst_cells} --rank-worst-by {params.rank_worst_by} --block-rows {params.block_rows}"
-        " -o {output.risk}"
+        " --operating {input.operating} --surface {input.surface} --mpd {input.mpd} {params.wft}"
+        " --workers {threads} {params.dask} -o {output.risk}"
         " --json {output.summary} --worst-cells-json {output.worst} > {log} 2>&1"

@@ -842,3 +842,33 @@ properties:
         maximum: 256
         default: 2
         description: Threads of the potential stage.
+
+  dask:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: >-
+      How the per-cell stages (potential, risk, rain-classes) run their tiles (docs/architecture.md,
+      "One recipe for a stage over tiles"). The outputs are the same byte for byte whatever is chosen.
+    properties:
+      scheduler:
+        type: string
+        pattern: "^(threads|local-cluster|[a-z]+://.+)$"
+        default: threads
+        description: >-
+          threads (Dask's threaded scheduler inside the rule's job, the rule's threads), local-cluster
+          (a dask.distributed LocalCluster of that many process workers, each limited to memory_limit)
+          or the address of a running dask scheduler (tcp://host:8786), e.g. one started by dask-jobqueue.
+      memory_limit:
+        type: string
+        pattern: "^(auto|[0-9.]+ *([kKMGT]i?B)?)$"
+        default: auto
+        description: Memory per process worker of local-cluster (e.g. 2GB; auto = the machine's memory / workers).
+      tile_cols:
+        type: integer
+        minimum: 0
+        maximum: 1048576
+        default: 512
+        description: >-
+          Columns per tile of the potential and risk stages (0 = the full width of the grid; the rows
+          per tile are risk.block_rows). Tiles without a travel-lane cell are skipped and written as nodata.
