@@ -26,6 +26,7 @@ import shapely
 from rasterio.crs import CRS
 from rasterio.transform import Affine
 
+from conftest import write_geotiff
 from hydrorisk_gis.cli import main
 from hydrorisk_gis.errors import DataFileError
 from hydrorisk_gis.kernels.potential import hydroplaning_potential
@@ -251,12 +252,8 @@ LANE_AADT = 5000.0
 
 
 def _write(path, bands: dict, dtype="float32"):
-    nrow = STRIPS * STRIP_ROWS
-    with rasterio.open(path, "w", driver="GTiff", width=NCOL, height=nrow, count=len(bands), dtype=dtype,
-                       crs=CRS.from_epsg(26917), transform=Affine(RES, 0, X0, 0, -RES, Y0), nodata=np.nan) as dst:
-        for i, (name, arr) in enumerate(bands.items(), start=1):
-            dst.write(np.asarray(arr, dtype=dtype), i)
-            dst.set_band_description(i, name)
+    assert all(np.shape(arr) == (STRIPS * STRIP_ROWS, NCOL) for arr in bands.values())
+    write_geotiff(path, bands, crs=CRS.from_epsg(26917), transform=Affine(RES, 0, X0, 0, -RES, Y0), dtype=dtype)
 
 
 @pytest.fixture(scope="module")

@@ -27,6 +27,7 @@ import rasterio
 from rasterio.crs import CRS
 from rasterio.transform import Affine
 
+from conftest import write_geotiff
 from hydrorisk_gis.cli import main
 
 RES = 0.5
@@ -51,12 +52,7 @@ MECHANISM = {"dry": "dry", "light": "wet_grip", "heavy": "film"}  # WFT 0 and 0.
 
 
 def _write(path, bands: dict, dtype="float32"):
-    nrow, ncol = np.shape(next(iter(bands.values())))
-    with rasterio.open(path, "w", driver="GTiff", width=ncol, height=nrow, count=len(bands), dtype=dtype,
-                       crs=CRS_UTM, transform=TRANSFORM, nodata=np.nan) as dst:
-        for i, (name, arr) in enumerate(bands.items(), start=1):
-            dst.write(np.asarray(arr, dtype=dtype), i)
-            dst.set_band_description(i, name)
+    write_geotiff(path, bands, crs=CRS_UTM, transform=TRANSFORM, dtype=dtype)
 
 
 def _site(tmp_path, *, heading=(1.0, 0.0), curvature=1 / 150, fleet=FLEET, p_w=P_W, classes=("light", "heavy"),

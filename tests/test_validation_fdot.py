@@ -29,6 +29,7 @@ import pytest
 import rasterio
 from rasterio.transform import from_origin
 
+from conftest import write_geotiff
 from hydrorisk_gis.errors import DataFileError, InvalidArgumentError
 from hydrorisk_gis.ops.design_check import FDOT_MTD_MM, design_check, section_design_check
 
@@ -77,13 +78,7 @@ def pavdrn_film_at_mm(speed_mph):
 
 # --------------------------------------------------------------------------- fixture
 def _write(path, bands: dict, *, nodata=None):
-    transform = from_origin(ORIGIN[0], ORIGIN[1], DX, DX)
-    first = next(iter(bands.values()))
-    with rasterio.open(path, "w", driver="GTiff", width=first.shape[1], height=first.shape[0],
-                       count=len(bands), dtype="float32", crs=CRS, transform=transform, nodata=nodata) as dst:
-        for i, (name, values) in enumerate(bands.items(), start=1):
-            dst.write(values.astype(np.float32), i)
-            dst.set_band_description(i, name)
+    write_geotiff(path, bands, crs=CRS, transform=from_origin(ORIGIN[0], ORIGIN[1], DX, DX), nodata=nodata)
 
 
 def _build_work(work, *, risk_film=False):

@@ -47,6 +47,7 @@ import pytest
 import rasterio
 from rasterio.transform import from_origin
 
+from conftest import write_geotiff
 from hydrorisk_gis.cli import main
 
 SLOPE = 0.02
@@ -75,14 +76,8 @@ def manning_depth_mm(*, n, length_m, intensity_mm_h, slope):
 
 
 def _write(path, bands, crs, dx, *, dtype="float32", nodata=-9999.0):
-    first = next(iter(bands.values()))
-    with rasterio.open(path, "w", driver="GTiff", width=first.shape[1], height=first.shape[0], count=len(bands),
-                       dtype=dtype, crs=crs, transform=from_origin(500000.0, 3000000.0, dx, dx),
-                       nodata=nodata) as dst:
-        for i, (name, values) in enumerate(bands.items(), start=1):
-            dst.write(np.where(np.isfinite(values), values, nodata).astype(dtype), i)
-            dst.set_band_description(i, name)
-    return path
+    return write_geotiff(path, bands, crs=crs, transform=from_origin(500000.0, 3000000.0, dx, dx), dtype=dtype,
+                         nodata=nodata, nonfinite_to_nodata=True)
 
 
 @pytest.fixture(scope="module")

@@ -11,18 +11,15 @@ import rasterio
 from rasterio.crs import CRS
 from rasterio.transform import from_origin
 
+from conftest import write_geotiff
 from hydrorisk_gis.cli import main
 
 DX = 0.25
 
 
 def _write(path, z, crs, *, nodata=-9999.0, dtype="float32", transform=None):
-    h, w = z.shape
-    transform = transform or from_origin(500000.0, 3000000.0, DX, DX)
-    with rasterio.open(path, "w", driver="GTiff", width=w, height=h, count=1, dtype=dtype, crs=crs,
-                       transform=transform, nodata=nodata) as dst:
-        dst.write(np.where(np.isfinite(z), z, nodata).astype(dtype), 1)
-    return path
+    return write_geotiff(path, z, crs=crs, transform=transform or from_origin(500000.0, 3000000.0, DX, DX),
+                         dtype=dtype, nodata=nodata, nonfinite_to_nodata=True)
 
 
 def _lane(n=64, cross=0.02, grade=0.01):
@@ -51,7 +48,7 @@ def test_wft_kinematic_report_and_outputs(tmp_path, lane):
     assert rep["rain_rate_m3_s"] == pytest.approx(60 / 3.6e6 * cells * DX * DX)
     assert abs(rep["mass_balance_error"]) < 1e-12 and rep["steady_state"] is True
     with rasterio.open(out) as src, rasterio.open(lane) as surf:
-        assert src.descriptions == ("wft_mm", "velocity_x_m_s", "velocity_y_m_s")
+        assert src.descriptions == ("wft_mm", "velocity_x_m_s", "velocity_y_m_s", "ponded_depth_mm", "ponded")
         assert src.crs == surf.crs and src.transform == surf.transform and src.nodata == surf.nodata
         wft = src.read(1, masked=True)
         vx, vy = src.read(2), src.read(3)
@@ -115,7 +112,7 @@ def test_dynamic_solver_end_to_end(tmp_path, utm_crs):
     assert rep["solver"] == "dynamic" and rep["simulated_s"] == pytest.approx(20.0, rel=0.05)
     assert abs(rep["rain_volume_m3"] - rep["outflow_volume_m3"] - rep["storage_m3"]) < 1e-6 * rep["rain_volume_m3"]
     with rasterio.open(out) as src:
-        assert src.count == 3
+        assert src.count == 5  # wft_mm, the velocity, ponded_depth_mm, ponded
         assert np.nanmax(src.read(1, masked=True)) > 0
 
 

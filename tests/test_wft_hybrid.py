@@ -9,6 +9,7 @@ import pytest
 import rasterio
 from rasterio.transform import from_origin
 
+from conftest import write_geotiff
 from hydrorisk_gis.cli import main
 from hydrorisk_gis.ops.wft import compute_routing, open_surface
 from hydrorisk_gis.ops.wft.hybrid import edge_inflow_m3_s, hot_windows, solve_hybrid
@@ -18,10 +19,8 @@ I_MM_H = 150.0
 
 
 def _write(path, z, crs):
-    with rasterio.open(path, "w", driver="GTiff", width=z.shape[1], height=z.shape[0], count=1, dtype="float32",
-                       crs=crs, transform=from_origin(500000.0, 3000000.0, DX, DX), nodata=-9999.0) as dst:
-        dst.write(np.where(np.isfinite(z), z, -9999.0).astype("float32"), 1)
-    return path
+    return write_geotiff(path, z, crs=crs, transform=from_origin(500000.0, 3000000.0, DX, DX), nodata=-9999.0,
+                         nonfinite_to_nodata=True)
 
 
 def _read(path, band=1):

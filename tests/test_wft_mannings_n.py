@@ -22,6 +22,7 @@ import pytest
 import rasterio
 from rasterio.transform import from_origin
 
+from conftest import write_geotiff
 from hydrorisk_gis.cli import main
 from hydrorisk_gis.errors import ConfigError
 from hydrorisk_gis.io.config import check_config, validate_config
@@ -36,16 +37,9 @@ OGAC_ROWS, PCC_ROWS, SHOULDER_ROWS = slice(0, 10), slice(10, 20), slice(20, 24)
 
 
 def _write(path, bands, crs, *, nodata=-9999.0, dtype="float32"):
-    if not isinstance(bands, dict):
-        bands = {"band_1": bands}
-    first = next(iter(bands.values()))
-    with rasterio.open(path, "w", driver="GTiff", width=first.shape[1], height=first.shape[0], count=len(bands),
-                       dtype=dtype, crs=crs, transform=from_origin(500000.0, 3000000.0, DX, DX),
-                       nodata=nodata) as dst:
-        for i, (name, values) in enumerate(bands.items(), start=1):
-            dst.write(np.where(np.isfinite(values), values, nodata).astype(dtype), i)
-            dst.set_band_description(i, name)
-    return path
+    bands = bands if isinstance(bands, dict) else {"band_1": bands}
+    return write_geotiff(path, bands, crs=crs, transform=from_origin(500000.0, 3000000.0, DX, DX), dtype=dtype,
+                         nodata=nodata, nonfinite_to_nodata=True)
 
 
 def _read(path, band=1):

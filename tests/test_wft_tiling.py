@@ -9,6 +9,7 @@ import pytest
 import rasterio
 from rasterio.transform import from_origin
 
+from conftest import write_geotiff
 from hydrorisk_gis.kernels import dinf, fill
 from hydrorisk_gis.ops import wft as ops
 from hydrorisk_gis.ops.tiling import Tile
@@ -17,11 +18,8 @@ DX = 0.25
 
 
 def _write(path, z, crs, *, nodata=-9999.0, dtype="float32"):
-    h, w = z.shape
-    with rasterio.open(path, "w", driver="GTiff", width=w, height=h, count=1, dtype=dtype, crs=crs,
-                       transform=from_origin(500000.0, 3000000.0, DX, DX), nodata=nodata) as dst:
-        dst.write(np.where(np.isfinite(z), z, nodata).astype(dtype), 1)
-    return path
+    return write_geotiff(path, z, crs=crs, transform=from_origin(500000.0, 3000000.0, DX, DX), dtype=dtype,
+                         nodata=nodata, nonfinite_to_nodata=True)
 
 
 def _winding_channel(n=96, seed=5):

@@ -14,37 +14,26 @@ import os
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import rasterio
 
-REPO = Path(__file__).resolve().parents[1]
+from conftest import console_script, copy_workflow
+
 pytestmark = pytest.mark.slow
 
 SOLVE_RULES = {"demo_data", "surface", "operating", "route", "wft", "rain_classes"}
 
 
 def _snakemake(cwd: Path, *args: str, check: bool = True, timeout: int = 900) -> subprocess.CompletedProcess:
-    exe = shutil.which("snakemake") or str(Path(sys.executable).with_name("snakemake"))
-    proc = subprocess.run([exe, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run([console_script("snakemake"), *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout)
     if check and proc.returncode != 0:
         raise AssertionError(f"snakemake {' '.join(args)} failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n"
                              f"{proc.stderr[-4000:]}")
     return proc
-
-
-def _copy_repo(dest: Path) -> Path:
-    dest.mkdir(parents=True, exist_ok=True)
-    for name in ("Snakefile", "config", "workflow"):
-        src = REPO / name
-        if src.is_dir():
-            shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns("__pycache__"))
-        else:
-            shutil.copy2(src, dest / name)
-    return dest
 
 
 def _clone_run(run: Path, dest: Path) -> Path:
@@ -69,7 +58,7 @@ def _planned_jobs(proc: subprocess.CompletedProcess) -> dict[str, int]:
 
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory) -> Path:
-    run = _copy_repo(tmp_path_factory.mktemp("workflow") / "repo")
+    run = copy_workflow(tmp_path_factory.mktemp("workflow") / "repo")
     _snakemake(run, "--cores", "2")
     return run
 

@@ -12,9 +12,7 @@ completes; (a) the pavement is the polygons and the centrelines were derived; (b
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import geopandas as gpd
@@ -24,25 +22,16 @@ import rasterio
 import shapely
 import yaml
 
+from conftest import console_script, copy_workflow
+
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _exe(name: str) -> str:
-    return shutil.which(name) or str(Path(sys.executable).with_name(name))
 
 
 @pytest.fixture(scope="module")
 def corridor(tmp_path_factory):
-    repo = tmp_path_factory.mktemp("roads_as_they_come") / "repo"
-    repo.mkdir()
-    for name in ("Snakefile", "config", "workflow"):
-        src = REPO / name
-        if src.is_dir():
-            shutil.copytree(src, repo / name, ignore=shutil.ignore_patterns("__pycache__"))
-        else:
-            shutil.copy2(src, repo / name)
+    repo = copy_workflow(tmp_path_factory.mktemp("roads_as_they_come") / "repo")
     site = repo / "data" / "site"
-    proc = subprocess.run([_exe("hydrorisk"), "demo-data", str(site), "--length-m", "100"], capture_output=True,
+    proc = subprocess.run([console_script("hydrorisk"), "demo-data", str(site), "--length-m", "100"], capture_output=True,
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     lines = gpd.read_file(site / "network" / "centerlines.gpkg")
@@ -89,7 +78,7 @@ def _config(repo: Path, name: str, *, inputs: dict, network: dict) -> str:
 
 
 def _run(repo: Path, configfile: str):
-    proc = subprocess.run([_exe("snakemake"), "--cores", "2", "--configfile", configfile], cwd=repo,
+    proc = subprocess.run([console_script("snakemake"), "--cores", "2", "--configfile", configfile], cwd=repo,
                           capture_output=True, text=True, timeout=1800)
     assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
 

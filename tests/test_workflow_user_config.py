@@ -20,6 +20,7 @@ import yaml
 
 from hydrorisk_gis.errors import ConfigError
 from hydrorisk_gis.io.config import check_config, load_config, validate_config
+from conftest import console_script, copy_workflow
 from hydrorisk_gis.io.job_resources import GridSize, mem_mb, working_grid_size
 
 REPO = Path(__file__).resolve().parents[1]
@@ -27,12 +28,8 @@ EXAMPLE = REPO / "config" / "example_own_data.yaml"
 REGION = "sr82_lee_county"  # the example's region
 
 
-def _exe(name: str) -> str:
-    return shutil.which(name) or str(Path(sys.executable).with_name(name))
-
-
 def _snakemake(cwd: Path, *args: str, timeout: int = 900) -> subprocess.CompletedProcess:
-    return subprocess.run([_exe("snakemake"), *args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run([console_script("snakemake"), *args], cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
 def _own_inputs() -> dict:
@@ -117,16 +114,9 @@ def test_documented_memory_table_is_the_model():
 @pytest.fixture(scope="module")
 def corridor(tmp_path_factory) -> Path:
     """A copy of the repository with a 100 m corridor at the example's paths."""
-    repo = tmp_path_factory.mktemp("user_config") / "repo"
-    repo.mkdir()
-    for name in ("Snakefile", "config", "workflow"):
-        src = REPO / name
-        if src.is_dir():
-            shutil.copytree(src, repo / name, ignore=shutil.ignore_patterns("__pycache__"))
-        else:
-            shutil.copy2(src, repo / name)
+    repo = copy_workflow(tmp_path_factory.mktemp("user_config") / "repo")
     site = repo / "data" / "sr82"
-    proc = subprocess.run([_exe("hydrorisk"), "demo-data", str(site), "--length-m", "100"],
+    proc = subprocess.run([console_script("hydrorisk"), "demo-data", str(site), "--length-m", "100"],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     (site / "rainfall").rename(repo / "data" / "noaa")
