@@ -8,6 +8,7 @@ stderr and exit status 2 (no traceback for a user's mistake).
 
 from __future__ import annotations
 
+import errno
 import importlib
 import sys
 
@@ -100,6 +101,15 @@ def main(argv: list[str] | None = None) -> int:
         cli.main(args=argv, prog_name="hydrorisk", standalone_mode=False)
     except HydroriskError as exc:
         click.echo(f"hydrorisk: error: {exc}", err=True)
+        return 2
+    except OSError as exc:
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):  # io.atomic.DISK_FULL_ERRNOS
+            raise
+        # the disk filled up (or a quota / file-size limit was hit) while writing: the
+        # outputs are written atomically, so nothing half-written is left
+        from hydrorisk_gis.io.atomic import disk_full_message
+
+        click.echo(f"hydrorisk: error: {disk_full_message(exc)}", err=True)
         return 2
     except click.exceptions.Abort:
         click.echo("hydrorisk: aborted", err=True)

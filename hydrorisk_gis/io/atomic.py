@@ -8,6 +8,7 @@ summaries), :func:`read_json` (stage JSON with a clear error) and :func:`sha256_
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
@@ -16,6 +17,20 @@ import tempfile
 from pathlib import Path
 
 from hydrorisk_gis.errors import DataFileError
+
+
+#: errno values of a write that failed for lack of space: ENOSPC, EDQUOT, EFBIG (a file-size limit).
+DISK_FULL_ERRNOS = frozenset(getattr(errno, name) for name in ("ENOSPC", "EDQUOT", "EFBIG") if hasattr(errno, name))
+
+
+def disk_full_message(exc: OSError, path: str | os.PathLike | None = None) -> str:
+    """One line for a write that ran out of space: what, where (*path*, else the error's file), how to fix."""
+    target = path if path is not None else exc.filename
+    where = f" '{target}'" if target else ""
+    folder = f" in '{Path(target).parent}'" if target else ""
+    return (f"cannot write{where}: {exc.strerror or exc} (the disk is full, or a quota or file-size limit was "
+            f"reached); nothing was left half-written; free space{folder} or give an output folder on another "
+            "disk, and run again")
 
 
 def ensure_writable_dir(folder: str | os.PathLike, *, what: str = "output folder") -> Path:
@@ -64,7 +79,8 @@ def atomic_output(path: str | os.PathLike, *, suffix: str | None = None):
 
     The temporary file keeps *path*'s suffix (GDAL picks drivers by extension).
     On any exception the temporary file (or folder) is removed and *path* is left
-    as it was.
+    as it was; a write that runs out of space (:data:`DISK_FULL_ERRNOS`) becomes one
+    :class:`DataFileError` line naming *path*.
     """
     path = Path(path)
     ensure_writable_dir(path.parent, what=f"folder of output '{path.name}'")
@@ -76,6 +92,10 @@ def atomic_output(path: str | os.PathLike, *, suffix: str | None = None):
     try:
         yield tmp
         os.replace(tmp, path)
+    except OSError as exc:
+        if exc.errno in DISK_FULL_ERRNOS:
+            raise DataFileError(disk_full_message(exc, path)) from None
+        raise
     finally:
         for leftover in (tmp, Path(str(tmp) + ".aux.xml")):
             if leftover.is_dir():

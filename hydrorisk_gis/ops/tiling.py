@@ -141,8 +141,11 @@ class ScratchArray:
         self.fill = fill
         # a sparse file: every tile writes its whole window before anyone reads it;
         # *fill* is what reads beyond the grid return
-        with open(self.path, "wb") as fh:
-            fh.truncate(self.shape[0] * self.shape[1] * self.dtype.itemsize)
+        try:
+            with open(self.path, "wb") as fh:
+                fh.truncate(self.shape[0] * self.shape[1] * self.dtype.itemsize)
+        except OSError as exc:  # name the file (a full disk's error carries none)
+            raise OSError(exc.errno, f"{exc.strerror} (scratch file of the tiled solve)", str(self.path)) from None
         self._fd = os.open(self.path, os.O_RDWR)
 
     def close(self):
