@@ -25,8 +25,8 @@ from hydrorisk_gis.ops.potential import (DEFAULT_FOOTPRINT_LENGTH_M, DEFAULT_FOO
               help="Friction of a surface type keyed by the surface_code band.")
 @click.option("--scenario", "scenarios", multiple=True, default=("cornering:0",), show_default=True,
               metavar="NAME:A_BRK_G", help="Operating scenario: a braking demand in g (the first is primary).")
-@click.option("--vp-model", type=click.Choice(["gallaway", "pavdrn", "pavdrn_tire", "nasa"]), default="gallaway", show_default=True,
-              help="Hydroplaning-speed model (pavdrn: FDOT practice, but its standard tire ignores the fleet's pressure and tread).")
+@options.vp_model("gallaway",
+                  "Hydroplaning-speed model (pavdrn: FDOT practice, but its standard tire ignores the fleet's pressure and tread).")
 @click.option("--tangent-curvature", "tangent", type=float, default=1e-4, show_default=True,
               help="|curvature| (1/m) below which a cell is on a tangent (adverse cross-slope rule).")
 @click.option("--peak-slip-ratio", type=float, default=None,
@@ -44,9 +44,9 @@ from hydrorisk_gis.ops.potential import (DEFAULT_FOOTPRINT_LENGTH_M, DEFAULT_FOO
               help="Standard deviation (km/h) of the operating speed around the mapped speed; 0 = one speed.")
 @click.option("--speed-quantiles", type=int, default=DEFAULT_SPEED_NODES, show_default=True,
               help="Speed points (Gauss-Hermite nodes) over which H_P is averaged.")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="potential.tif")
-@click.option("--block-rows", type=int, default=256, show_default=True, help="Rows per block (bounds memory).")
-@click.option("--workers", type=int, default=1, show_default=True, help="Threads over row blocks.")
+@options.output("potential.tif")
+@options.block_rows(256)
+@options.workers
 @options.tile_cols
 @options.scheduler
 @options.memory_limit
@@ -73,8 +73,6 @@ def command(operating, surface, mpd, wft, fleet_path, surface_types, scenarios, 
     from hydrorisk_gis.io.atomic import check_writable
 
     check_writable(output)
-    if block_rows < 1 or workers < 1:
-        raise InvalidArgumentError(f"--block-rows and --workers must be >= 1, got {block_rows} and {workers}")
     classes = [WftClass("dry", None, 1.0)]
     for name, path, factor in wft:
         if not 0 < factor <= 1.5:

@@ -50,11 +50,11 @@ from hydrorisk_gis.commands import options
 @click.option("--units", type=str, default=None, help="Depth (mm, in, in/1000, cm) or intensity (mm/h, in/h) unit.")
 @click.option("--series", type=click.Choice(["pds", "ams"]), default=None,
               help="Partial-duration or annual-maximum series (NOAA: from the name; else pds).")
-@click.option("--source-crs", type=str, default=None,
-              help="CRS for rasters without one (NOAA .asc without .prj: EPSG:4269, NAD83 geographic).")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="rain_classes.tif")
-@click.option("--json", "json_path", required=True, type=click.Path(dir_okay=False), help="rain_classes.json")
-@click.option("--block-rows", type=int, default=512, show_default=True, help="Rows per processing block.")
+@options.crs("--source-crs",
+             help="CRS for rasters without one (NOAA .asc without .prj: EPSG:4269, NAD83 geographic).")
+@options.output("rain_classes.tif")
+@options.json_summary("rain_classes.json")
+@options.block_rows(512)
 @options.workers
 @options.scheduler
 @options.memory_limit
@@ -85,8 +85,6 @@ def command(rasters, like, class_specs, wet_hours, annual_rainfall, hours_table,
     grid = read_grid_spec(like, what="working-grid raster (--like)")
     require_projected_metres(grid.crs, where=f"working-grid raster '{like}'")
     classes = [parse_class(s) for s in class_specs]
-    if block_rows < 1:
-        raise InvalidArgumentError(f"--block-rows must be >= 1, got {block_rows}")
     hours = None
     grids = meta = selection = None
     annual = None if annual_rainfall is None else ClimateValue(annual_rainfall, option="--annual-rainfall-mm")

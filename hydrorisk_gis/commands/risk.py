@@ -14,16 +14,15 @@ from hydrorisk_gis.commands import options
 @click.option("--rain-classes", "rain_classes", required=True, type=click.Path(dir_okay=False),
               help="rain_classes.tif (p_dry, p_<class>) from `hydrorisk rain-classes`.")
 @click.option("--primary", type=str, default=None, help="Scenario of the hydroplaning_risk band (default: the first).")
-@click.option("--worst-cells", type=int, default=5, show_default=True,
-              help="How many worst cells to describe in the JSON (envelope inputs, seed Fig. 5).")
+@click.option("--worst-cells", type=options.COUNT, default=5, show_default=True,
+              help="How many worst cells to describe in the JSON (envelope inputs, seed Fig. 5), >= 0.")
 @click.option("--rank-worst-by", type=click.Choice(["film", "total"]), default="film", show_default=True,
               help="Rank the worst cells by the film (hydroplaning) part of H_R or by the total.")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="risk.tif")
-@click.option("--json", "json_path", required=True, type=click.Path(dir_okay=False), help="risk.json")
+@options.output("risk.tif")
+@options.json_summary("risk.json")
 @click.option("--worst-cells-json", "worst_json", type=click.Path(dir_okay=False), default=None,
               help="Also write the worst cells in the report's PE/PM form (work/worst_cells.json).")
-@click.option("--block-rows", type=int, default=256, show_default=True,
-              help="Raster rows per processing block (bounds memory).")
+@options.block_rows(256)
 @options.workers
 @options.tile_cols
 @options.scheduler
@@ -49,7 +48,6 @@ def command(potential, rain_classes, primary, worst_cells, rank_worst_by, output
     with the class names, the fleet's alpha and beta, statistics per scenario and
     mechanism, and the worst cells.
     """
-    from hydrorisk_gis.errors import InvalidArgumentError
     from hydrorisk_gis.ops.blocks import parse_scheduler
     from hydrorisk_gis.ops.potential import read_potential_inputs
     from hydrorisk_gis.ops.risk import check_recorded_inputs, risk_raster
@@ -58,8 +56,6 @@ def command(potential, rain_classes, primary, worst_cells, rank_worst_by, output
     from hydrorisk_gis.io.atomic import check_writable
 
     check_writable(output, json_path, worst_json)
-    if worst_cells < 0 or block_rows < 1:
-        raise InvalidArgumentError(f"--worst-cells must be >= 0 and --block-rows >= 1, got {worst_cells}, {block_rows}")
     runner = parse_scheduler(scheduler, workers=workers, memory_limit=memory_limit)
     inputs = read_potential_inputs(potential)
     check_recorded_inputs(inputs, potential=potential, operating=operating, surface=surface, mpd=mpd,
