@@ -65,6 +65,7 @@ rule rain_classes:
                 if x
             )
         ),
+        dask=opt("--scheduler", config["dask"]["scheduler"]) + " " + opt("--memory-limit", config["dask"]["memory_limit"]),
     threads: 1
     resources:
         mem_mb=MEM_MB["rain_classes"],
@@ -76,4 +77,5 @@ rule rain_classes:
         bench_file("rain_classes")
     shell:
         "hydrorisk rain-classes {input.rasters} --like {input.like} {params.classes} {params.source}"
-        " {params.annual} {params.tc} -o {output.raster} --json {output.summary} > {log} 2>&1"
+        " {params.annual} {params.tc} --workers {threads} {params.dask} -o {output.raster} --json {output.summary}"
+        " > {log} 2>&1"
