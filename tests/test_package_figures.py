@@ -15,8 +15,8 @@ import pytest  # noqa: E402
 from matplotlib.image import imread  # noqa: E402
 
 from hydrorisk_gis.cli import main  # noqa: E402
-from hydrorisk_gis.commands.figures import (FIGURE_FILES, closest_point_on_ellipse, envelope_margins,  # noqa: E402
-                                            heaviest_class)
+from hydrorisk_gis.report.build import FIGURE_FILES, heaviest_class  # noqa: E402
+from hydrorisk_gis.report.envelopes import closest_point_on_ellipse, envelope_margins  # noqa: E402
 from hydrorisk_gis.ops.package import build_package  # noqa: E402
 from qgis_client.synthetic_work import (MECHANISMS, P_W, SHARES, VEHICLE_CLASSES, WFT_CLASSES,  # noqa: E402
                                         make_work_folder, notch, potential_fields)
@@ -51,7 +51,7 @@ def test_hotspot_csv_matches_the_hotspot_layer(report):
 
 
 def test_hr_split_is_the_eq14_terms_by_class_and_mechanism_and_adds_up_to_the_parts(tmp_path):
-    from hydrorisk_gis.commands.figures import build_figures
+    from hydrorisk_gis.report.build import build_report as build_figures
 
     work = make_work_folder(tmp_path / "work")
     build_package(work, output=tmp_path / "risk.gpkg")
@@ -75,7 +75,7 @@ def test_hr_split_is_the_eq14_terms_by_class_and_mechanism_and_adds_up_to_the_pa
 
 
 def test_hr_split_without_potential_says_so_and_the_other_figures_still_draw(tmp_path):
-    from hydrorisk_gis.commands.figures import build_figures
+    from hydrorisk_gis.report.build import build_report as build_figures
 
     work = make_work_folder(tmp_path / "work")
     build_package(work, output=tmp_path / "risk.gpkg")
@@ -111,7 +111,7 @@ def test_pm_of_a_circular_envelope_is_radius_minus_distance():
 
 def test_each_envelope_uses_its_own_required_point():
     # heavy rain: drivers slow, lateral demand 0.3 g instead of 0.5 g; circle radius 0.6 -> PM 0.3
-    cell = {"required_a_y_g": 0.5, "envelopes": [
+    cell = {"required_a_y_g": 0.5, "alpha": 0.2, "beta": -5.0, "envelopes": [
         {"rain_class": "dry", "semi_axis_brk_g": 1.0, "semi_axis_y_g": 1.0},
         {"rain_class": "heavy", "semi_axis_brk_g": 0.6, "semi_axis_y_g": 0.6, "required_a_y_g": 0.3}]}
     dry, heavy = envelope_margins(cell)
@@ -157,7 +157,7 @@ def test_figures_without_worst_cell_file_still_draw_and_explicit_missing_file_is
 
 
 def test_flow_vectors_fall_back_on_the_routing_direction():
-    from hydrorisk_gis.commands.figures import flow_vectors
+    from hydrorisk_gis.report.maps import flow_vectors
 
     # D-infinity angle counter-clockwise from east (docs/architecture.md): 0 -> east, pi/2 -> north
     routing = {"flow_dir_rad": np.array([[0.0, np.pi / 2, np.pi]])}
@@ -171,7 +171,7 @@ def test_flow_vectors_fall_back_on_the_routing_direction():
 
 
 def test_figures_with_no_hotspot(tmp_path):
-    from hydrorisk_gis.commands.figures import build_figures
+    from hydrorisk_gis.report.build import build_report as build_figures
 
     work = make_work_folder(tmp_path / "work")
     build_package(work, output=tmp_path / "risk.gpkg", hotspot_threshold=0.99)

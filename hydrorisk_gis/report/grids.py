@@ -1,0 +1,182 @@
+"""Reading the stage rasters for the report without holding whole grids.
+
+A statewide grid does not fit a figure (a 10-inch panel at 110 dpi is about 1100
+pixels wide) nor, band after band as float64, the memory of a report job: the maps
+are drawn from the grid **pooled** into f_r × f_c blocks when it has more than
+``max_cells`` cells (``report.map_max_cells``), and the zoom panels from a window at
+full resolution.  Pooling keeps the **largest** value of each block for the mapped
+quantity (WFT, H_R: a thin rut or a small hotspot stays visible, the map errs on the
+side of risk) and the block's centre cell for flow directions.  Grids within the
+budget are read whole, as before (the demo's figures are unchanged).
+
+Means and maxima over the whole grid are streamed in row blocks.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: Rows read at a time when streaming (times the grid width: about 4 M values at most).
+_STREAM_VALUES = 1 << 22
+#: An axis with fewer cells than this is not pooled (a long, narrow grid keeps its width).
+MIN_AXIS_CELLS = 512
+
+
+def decimation(height: int, width: int, max_cells: int | None) -> tuple[int, int]:
+    """Pooling factors (f_rows, f_cols) that bring a height × width grid within *max_cells* cells.
+
+    (1, 1) when the grid is within the budget (or *max_cells* is None).  Otherwise both
+    axes get the same factor ⌈√(cells / max_cells)⌉, except that a short axis that would
+    fall below :data:`MIN_AXIS_CELLS` gets ``max(1, ⌊n / MIN_AXIS_CELLS⌋)`` and the long
+    axis the rest of the reduction.  The pooled grid then has about *max_cells* cells
+    (the blocks at the far edges may be partial).
+    """
+    cells = int(height) * int(width)
+    if max_cells is None or cells <= int(max_cells):
+        return 1, 1
+    budget = int(max_cells)
+    f = math.ceil(math.sqrt(cells / budget))
+    if height <= width and height // f < MIN_AXIS_CELLS:
+        fr = max(1, min(f, height // MIN_AXIS_CELLS))
+        return fr, max(1, math.ceil(width * math.ceil(height / fr) / budget))
+    if width < height and width // f < MIN_AXIS_CELLS:
+        fc = max(1, min(f, width // MIN_AXIS_CELLS))
+        return max(1, math.ceil(height * math.ceil(width / fc) / budget)), fc
+    return f, f
+
+
+@dataclass(frozen=True)
+class Pooled:
+    """A pooled (or whole) read: arrays of ⌈H/f_r⌉ × ⌈W/f_c⌉ blocks and the factors."""
+
+    bands: dict[str, np.ndarray]
+    f_rows: int
+    f_cols: int
+
+    @property
+    def decimated(self) -> bool:
+        return self.f_rows > 1 or self.f_cols > 1
+
+
+class BandReader:
+    """Named bands of one raster, read whole, pooled, by window or streamed.
+
+    Parameters
+    ----------
+    path : path-like
+        A GeoTIFF with band descriptions (the stage files of docs/architecture.md).
+    what : str
+        What the file is, for error messages.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, what: str = "raster"):
+        from hydrorisk_gis.io.rasters import GridSpec, open_raster
+
+        self.path, self.what = Path(path), what
+        with open_raster(self.path, what=what) as src:
+            self.names = [d or f"band_{i + 1}" for i, d in enumerate(src.descriptions)]
+            self.grid = GridSpec(src.transform, src.crs, src.width, src.height)
+
+    def has(self, name: str) -> bool:
+        return name in self.names
+
+    def _open(self):
+        import rasterio
+
+        return rasterio.open(self.path)
+
+    def _index(self, names) -> list[int]:
+        from hydrorisk_gis.errors import DataFileError
+
+        missing = [n for n in names if n not in self.names]
+        if missing:
+            raise DataFileError(f"{self.what} '{self.path}' has no band {', '.join(missing)} (bands: "
+                                f"{', '.join(self.names)}); rerun the stage that writes it")
+        return [self.names.index(n) + 1 for n in names]
+
+    def window(self, names: list[str], r0: int, r1: int, c0: int, c1: int) -> dict[str, np.ndarray]:
+        """Bands *names* on rows r0:r1, columns c0:c1 at full resolution (float64, NaN where nodata)."""
+        from rasterio.windows import Window
+
+        idx = self._index(names)
+        win = Window(c0, r0, c1 - c0, r1 - r0)
+        with self._open() as src:
+            return {n: src.read(i, window=win, masked=True).astype(np.float64).filled(np.nan)
+                    for n, i in zip(names, idx)}
+
+    def _row_blocks(self):
+        rows = max(1, _STREAM_VALUES // max(1, self.grid.width))
+        for r0 in range(0, self.grid.height, rows):
+            yield r0, min(self.grid.height, r0 + rows)
+
+    def pooled(self, how: dict[str, str], f_rows: int, f_cols: int,
+               window: tuple[int, int, int, int] | None = None) -> Pooled:
+        """Bands pooled into f_rows × f_cols blocks; *how* maps each band to ``"max"`` or ``"centre"``.
+
+        ``"max"``: the largest finite value of the block (NaN when it has none);
+        ``"centre"``: the value of the block's centre cell (clipped to the window).
+        *window* (r0, r1, c0, c1) defaults to the whole grid; blocks start at its corner.
+        With factors (1, 1) this is the window at full resolution.
+        """
+        names = list(how)
+        r0w, r1w, c0w, c1w = window or (0, self.grid.height, 0, self.grid.width)
+        if f_rows == 1 and f_cols == 1:
+            return Pooled(self.window(names, r0w, r1w, c0w, c1w), 1, 1)
+        height, width = r1w - r0w, c1w - c0w
+        n_r, n_c = math.ceil(height / f_rows), math.ceil(width / f_cols)
+        out = {n: np.full((n_r, n_c), np.nan) for n in names}
+        rows_per_read = max(f_rows, _STREAM_VALUES // max(1, width) // f_rows * f_rows)
+        for r0 in range(0, height, rows_per_read):
+            r1 = min(height, r0 + rows_per_read)
+            block = self.window(names, r0w + r0, r0w + r1, c0w, c1w)
+            br0 = r0 // f_rows
+            for name in names:
+                values = block[name]
+                nb = math.ceil(values.shape[0] / f_rows)
+                if how[name] == "max":
+                    pad_r = nb * f_rows - values.shape[0]
+                    pad_c = n_c * f_cols - values.shape[1]
+                    values = np.pad(values, ((0, pad_r), (0, pad_c)), constant_values=np.nan)
+                    values = np.where(np.isnan(values), -np.inf, values)
+                    pooled = values.reshape(nb, f_rows, n_c, f_cols).max(axis=(1, 3))
+                    pooled[np.isneginf(pooled)] = np.nan
+                elif how[name] == "centre":
+                    rows = np.minimum(np.arange(nb) * f_rows + f_rows // 2, values.shape[0] - 1)
+                    cols = np.minimum(np.arange(n_c) * f_cols + f_cols // 2, width - 1)
+                    pooled = values[np.ix_(rows, cols)]
+                else:
+                    raise ValueError(f"unknown pooling {how[name]!r}")
+                out[name][br0: br0 + nb] = pooled
+        return Pooled(out, f_rows, f_cols)
+
+    def stats(self, name: str) -> dict:
+        """Streamed statistics of one band: finite ``count``, ``mean``, ``max``, the first cell of the
+        maximum ``argmax`` (row, col; row-major, as ``numpy.nanargmax``) and ``bbox`` (r0, r1, c0, c1)
+        of the finite cells (None when there is none)."""
+        count, total, best, arg = 0, 0.0, -np.inf, None
+        row_any = np.zeros(self.grid.height, dtype=bool)
+        col_any = np.zeros(self.grid.width, dtype=bool)
+        for r0, r1 in self._row_blocks():
+            values = self.window([name], r0, r1, 0, self.grid.width)[name]
+            ok = np.isfinite(values)
+            if not ok.any():
+                continue
+            row_any[r0:r1] = ok.any(axis=1)
+            col_any |= ok.any(axis=0)
+            count += int(ok.sum())
+            total += float(values[ok].sum())
+            masked = np.where(ok, values, -np.inf)
+            i = int(np.argmax(masked))
+            if masked.flat[i] > best:
+                best = float(masked.flat[i])
+                arg = (r0 + i // values.shape[1], i % values.shape[1])
+        if count == 0:
+            return {"count": 0, "mean": float("nan"), "max": float("nan"), "argmax": None, "bbox": None}
+        rows, cols = np.flatnonzero(row_any), np.flatnonzero(col_any)
+        return {"count": count, "mean": total / count, "max": best, "argmax": arg,
+                "bbox": (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)}

@@ -1,0 +1,143 @@
+"""The H_R split by mechanism and WFT class (Eq. 14 term by term) and its bar chart.
+
+For each WFT class (dry and every rain class) the pavement mean of Σ_V H_P·P(V)·P(W|S),
+split by the friction mechanism of that class at each cell (0 dry, 1 wet grip, 2 film;
+DESIGN §5), read in row blocks from ``work/potential.tif`` and ``work/rain_classes.tif``
+for the run's primary scenario (risk.tif's tag) and fleet shares (fleet.json).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hydrorisk_gis.report.common import MECHANISM_LABELS, mechanism_colours, new_figure, save_png
+
+
+def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str, float], *, scenario: str,
+                          block_rows: int = 256) -> dict:
+    """Mean over the pavement of each WFT class's part of H_R, by mechanism (Eq. 14 terms).
+
+    Reads, in row blocks, the H_P bands of *scenario* (``hp__<s>__<v>__<w>``) and the
+    mechanism bands (``mechanism__<w>``, 0 dry / 1 wet grip / 2 film, DESIGN §5) of
+    ``potential.tif``, P(W|S) (``p_<w>``) of ``rain_classes.tif`` and the fleet shares
+    P(V) *shares* (``{class: share}``, the run's fleet.json), and sums H_P·P(V)·P(W|S)
+    per class and mechanism with :func:`hydrorisk_gis.ops.aggregate.wft_class_split`.  Cells count where every
+    H_P and P(W|S) is finite (as in the risk stage).
+
+    Returns
+    -------
+    dict
+        ``{"scenario", "classes": [w, ...], "means": ndarray (n_wft, 3)}`` (probability
+        per pass; columns dry, wet grip, film), or ``{"missing": reason}`` when the
+        files cannot give the split (e.g. a potential.tif without mechanism bands).
+    """
+    import json
+
+    import rasterio
+    from rasterio.windows import Window
+
+    from hydrorisk_gis.io.rasters import open_raster
+    from hydrorisk_gis.ops.aggregate import wft_class_split
+
+    for path, what in ((potential, "potential.tif"), (rain_classes, "rain_classes.tif")):
+        if not Path(path).is_file():
+            return {"missing": f"no {what} in the work folder"}
+    with open_raster(potential, what="potential raster") as src:
+        meta = json.loads(src.tags().get("hydrorisk_potential", "null") or "null")
+        pnames = [d or "" for d in src.descriptions]
+    if not meta:
+        return {"missing": f"'{potential}' has no hydrorisk_potential metadata; rerun `hydrorisk potential`"}
+    classes, vehicles = list(meta["wft_classes"]), list(meta["vehicles"])
+    shares_by_name = {str(k): float(v) for k, v in shares.items()}
+    if scenario not in [s["name"] for s in meta.get("scenarios", [])]:
+        return {"missing": f"'{potential}' has no scenario '{scenario}' (the primary scenario of risk.tif); "
+                           "rerun `hydrorisk potential` and `hydrorisk risk`"}
+    if set(vehicles) - set(shares_by_name):
+        return {"missing": f"fleet.json lacks the classes {sorted(set(vehicles) - set(shares_by_name))} of "
+                           f"'{potential}'"}
+    shares = np.array([shares_by_name[v] for v in vehicles])
+    hp_bands = [f"hp__{scenario}__{v}__{w}" for v in vehicles for w in classes]
+    mech_bands = [f"mechanism__{w}" for w in classes]
+    # the dry class is dry by definition: its mechanism band may be absent
+    absent = [b for b in hp_bands + mech_bands if b not in pnames and b != "mechanism__dry"]
+    if absent:
+        return {"missing": f"'{potential}' has no band {absent[0]}"
+                           + ("; rerun `hydrorisk potential`" if absent[0].startswith("mechanism") else "")}
+    with open_raster(rain_classes, what="rain-class raster") as src:
+        rnames = [d or "" for d in src.descriptions]
+    if any(f"p_{w}" not in rnames for w in classes):
+        return {"missing": f"'{rain_classes}' lacks a band p_<class> for the WFT classes {classes}"}
+    sums = np.zeros((len(classes), 3))
+    n_cells = 0
+    with rasterio.open(potential) as psrc, rasterio.open(rain_classes) as rsrc:
+        for r0 in range(0, psrc.height, block_rows):
+            win = Window(0, r0, psrc.width, min(block_rows, psrc.height - r0))
+            hp = psrc.read([pnames.index(b) + 1 for b in hp_bands], window=win).astype(np.float64)
+            hp = hp.reshape(len(vehicles), len(classes), -1)
+            mech = np.stack([psrc.read(pnames.index(b) + 1, window=win).ravel() if b in pnames
+                             else np.zeros(win.height * win.width) for b in mech_bands]).astype(np.float64)
+            p_w = rsrc.read([rnames.index(f"p_{w}") + 1 for w in classes], window=win).astype(np.float64)
+            p_w = p_w.reshape(len(classes), -1)
+            ok = np.all(np.isfinite(hp.reshape(-1, hp.shape[-1])), axis=0) & np.all(np.isfinite(p_w), axis=0)
+            if not ok.any():
+                continue
+            p_ok = p_w[:, ok] / p_w[:, ok].sum(axis=0)  # as the risk stage: remove float32 round-off
+            sums += wft_class_split(hp[:, :, ok], shares, p_ok, mech[:, ok])
+            n_cells += int(ok.sum())
+    if n_cells == 0:
+        return {"missing": "no pavement cell has both potentials and rain-class probabilities"}
+    return {"scenario": scenario, "classes": classes, "means": sums / n_cells, "cells": n_cells}
+
+
+def figure_hr_split(split: dict, path: Path, *, parts_mean: dict[str, float] | None = None) -> Path:
+    """H_R split by mechanism for each WFT class: bars dry / wet grip / film (log scale).
+
+    *split* is :func:`wft_class_split_means`' result; *parts_mean* the pavement means
+    of risk.tif's part bands, drawn as the last group ("all classes") so that the
+    per-class bars can be checked against the risk stage (their sums must match).
+    """
+    from hydrorisk_gis.kernels.friction import MECHANISMS
+
+    fig = new_figure(7.5, 4.2)
+    ax = fig.add_subplot()
+    if "missing" in split:
+        ax.axis("off")
+        ax.text(0.5, 0.5, f"H_R split by WFT class not available:\n{split['missing']}", ha="center", va="center",
+                wrap=True)
+        return save_png(fig, path)
+    colours = mechanism_colours()
+    means = np.asarray(split["means"])
+    groups = list(split["classes"]) + ["all classes"]
+    totals = means.sum(axis=0)
+    rows = np.vstack([means, totals])
+    width = 0.26
+    x = np.arange(len(groups))
+    overall = float(totals.sum())
+    floor = None
+    for j, m in enumerate(MECHANISMS):
+        heights = rows[:, j]
+        shown = np.where(heights > 0, heights, np.nan)
+        bars = ax.bar(x + (j - 1) * width, shown, width, color=colours[m], label=MECHANISM_LABELS[m])
+        for rect, h in zip(bars, heights):
+            if h > 0:
+                floor = h if floor is None else min(floor, h)
+                ax.annotate(f"{100 * h / overall:.2g} %" if overall > 0 else "", (rect.get_x() + width / 2, h),
+                            ha="center", va="bottom", fontsize=6.5, rotation=90, xytext=(0, 2),
+                            textcoords="offset points")
+    if floor is not None:
+        ax.set_yscale("log")
+        ax.set_ylim(floor / 3, max(rows.max(), floor) * 20)
+    ax.set_xticks(x, groups)
+    ax.set_xlabel("WFT class (dry + rain classes)")
+    ax.set_ylabel("mean H_R part over the pavement (probability per pass)")
+    ax.grid(axis="y", alpha=0.3, which="both")
+    ax.legend(fontsize=8, loc="upper left")
+    check = ""
+    if parts_mean:
+        check = ("\nrisk.tif's parts (pavement means): "
+                 + ", ".join(f"{MECHANISM_LABELS[m]} {parts_mean[m]:.3g}" for m in MECHANISMS if m in parts_mean))
+    ax.set_title(f"H_R split by mechanism, scenario {split['scenario']}: mean H_R {overall:.3g} per pass "
+                 f"(bar labels: share of it){check}", fontsize=8.5)
+    return save_png(fig, path)
