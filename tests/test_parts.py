@@ -204,3 +204,24 @@ def test_split_command(network_file, tmp_path):
     bad = tmp_path / "bad.json"
     assert main(["split", str(network_file), "--grid-crs", CRS, "--attribute", "NOPE", "-o", str(bad)]) == 2
     assert not bad.exists()
+
+
+def test_a_part_reads_only_the_dem_tiles_over_its_grid(tmp_path):
+    import rasterio
+    from rasterio.transform import from_origin
+
+    from hydrorisk_gis.ops.parts import rasters_touching
+
+    tiles = []
+    for k in range(3):  # 100 m tiles side by side, x = 413000 + 100 k
+        path = tmp_path / f"dem_{k}.tif"
+        with rasterio.open(path, "w", driver="GTiff", width=100, height=100, count=1, dtype="float32", crs=CRS,
+                           transform=from_origin(413000 + 100 * k, 2946100, 1.0, 1.0)) as dst:
+            dst.write(np.zeros((1, 100, 100), dtype=np.float32))
+        tiles.append(path)
+    missing = tmp_path / "not_yet.tif"
+    part = (413020.0, 2946040.0, 413080.0, 2946060.0)  # inside tile 0
+    assert rasters_touching(tiles, part, crs=CRS, pad_m=10) == [tiles[0]]
+    assert rasters_touching(tiles, part, crs=CRS, pad_m=30) == tiles[:2]  # reaches x = 413110
+    assert rasters_touching(tiles + [missing], part, crs=CRS, pad_m=0) == [tiles[0], missing]
+    assert rasters_touching(tiles, (414000.0, 2946040.0, 414010.0, 2946060.0), crs=CRS, pad_m=10) == []

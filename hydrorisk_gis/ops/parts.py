@@ -417,3 +417,42 @@ def parts_from_plan(plan: dict) -> list[Part]:
     """The :class:`Part` s of a plan written by :func:`plan_from_config`."""
     return [Part(name=p["name"], features=list(p["features"]), length_m=p["length_m"], bounds=tuple(p["bounds"]))
             for p in plan["parts"]]
+
+
+def rasters_touching(paths, bounds, *, crs, pad_m: float = 0.0, _cache: dict | None = None) -> list:
+    """The rasters (DEM tiles) whose extent meets *bounds* widened by *pad_m* (in *crs*).
+
+    A part's surface reads only the DEM tiles over its own grid, so a change to one
+    tile reruns only the parts it covers. A file that does not exist yet, or whose
+    extent cannot be read, is kept (the surface stage reports it). Bounds are compared
+    after :func:`rasterio.warp.transform_bounds` into *crs* (densified edges).
+
+    Parameters
+    ----------
+    paths : list of path-like
+    bounds : (left, bottom, right, top)
+        The part's own extent in *crs* (the plan's ``bounds``).
+    crs : str
+        The working CRS.
+    pad_m : float
+        Margin (m): ``split.buffer_m + grid.buffer_m``.
+    """
+    import rasterio
+    from rasterio.warp import transform_bounds
+
+    cache = {} if _cache is None else _cache
+    left, bottom, right, top = (float(b) for b in bounds)
+    left, bottom, right, top = left - pad_m, bottom - pad_m, right + pad_m, top + pad_m
+    keep = []
+    for path in paths:
+        key = (str(path), crs)
+        if key not in cache:
+            try:
+                with rasterio.open(path) as src:
+                    cache[key] = transform_bounds(src.crs, crs, *src.bounds, densify_pts=21) if src.crs else None
+            except Exception:  # noqa: BLE001 - missing or unreadable: keep it, the surface stage says why
+                cache[key] = None
+        b = cache[key]
+        if b is None or not (b[2] < left or b[0] > right or b[3] < bottom or b[1] > top):
+            keep.append(path)
+    return keep

@@ -18,7 +18,7 @@ def as_list(value):
 
 rule surface:
     input:
-        dem=DEM,
+        dem=part_dems if SPLIT else DEM,  # split: the DEM tiles over the part's grid
         scans=SCANS,
         network=[RUN_NETWORK] if RUN_NETWORK else [],
         polygons=[PAVEMENT_POLYGONS] if PAVEMENT_POLYGONS else [],

@@ -70,6 +70,17 @@ if SPLIT:
             "hydrorisk split {input.network} --grid-crs {params.crs} {params.layer} --from-plan {input.plan}"
             " --part {wildcards.part} -o {output} > {log} 2>&1"
 
+    _DEM_BOUNDS = {}
+
+    def part_dems(wildcards):
+        """The DEM tiles over a part's grid (all of them outside a split or before the plan exists)."""
+        from hydrorisk_gis.ops.parts import rasters_touching
+
+        with open(checkpoints.split_plan.get().output[0], encoding="utf-8") as f:
+            part = next(p for p in json.load(f)["parts"] if p["name"] == wildcards.part)
+        pad = float(_SPLIT["buffer_m"]) + float(config["grid"]["buffer_m"])
+        return rasters_touching(DEM, part["bounds"], crs=config["grid"]["crs"], pad_m=pad, _cache=_DEM_BOUNDS)
+
     def split_parts(wildcards=None):
         """The part names of the plan (after the checkpoint split_plan)."""
         with open(checkpoints.split_plan.get().output[0], encoding="utf-8") as f:
