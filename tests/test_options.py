@@ -12,8 +12,10 @@ compared with the stated ranges by brute force over a grid of values.
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import click
 import pytest
@@ -163,8 +165,10 @@ def test_every_subcommand_help_works(name, capsys):
 
 def test_the_console_script_module_answers_help():
     """The entry point itself (a fresh interpreter): ``python -m hydrorisk_gis.cli --help``."""
+    repo = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(repo), os.environ.get("PYTHONPATH")]))}
     run = subprocess.run([sys.executable, "-m", "hydrorisk_gis.cli", "--help"], capture_output=True, text=True,
-                         timeout=120)
+                         timeout=120, cwd=repo, env=env)
     assert run.returncode == 0, run.stderr
     assert "Commands:" in run.stdout and "route" in run.stdout
 
