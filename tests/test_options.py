@@ -253,3 +253,20 @@ def test_a_wrapped_click_message_stays_one_line():
     ctx = click.Context(click.Command("route"), info_name="route", parent=click.Context(cli, info_name="hydrorisk"))
     line = usage_error_line(click.UsageError("first part\nsecond part", ctx=ctx))
     assert line == "hydrorisk: error: route: first part second part (see 'hydrorisk route --help')"
+
+
+def test_cli_and_python_api_agree_on_tiles_and_workers():
+    """The WFT options a Python caller gives (ops.wft.options.validate_options) obey the same
+    bounds as the command line's --tile-size and --workers: the two checks cannot drift apart."""
+    from hydrorisk_gis.errors import InvalidArgumentError
+    from hydrorisk_gis.ops.wft.options import WftOptions, validate_options
+
+    for tile, workers in ((15, 1), (16, 1), (16, 0), (2048, 3)):
+        cli_ok = _accepts(options.TILE_SIZE, str(tile)) and _accepts(options.WORKERS, str(workers))
+        try:
+            validate_options(WftOptions(intensity_mm_h=40.0, tile_size=tile, workers=workers))
+        except InvalidArgumentError:
+            api_ok = False
+        else:
+            api_ok = True
+        assert api_ok is cli_ok, (tile, workers)
