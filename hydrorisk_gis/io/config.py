@@ -46,6 +46,23 @@ def _validator_with_defaults(schema: dict):
     return cls(schema)
 
 
+def require_finite_numbers(config, where: str = "") -> None:
+    """Raise :class:`ConfigError` at the first NaN or infinite number in *config* (YAML ``.nan``, ``.inf``).
+
+    JSON Schema bounds do not catch NaN (every comparison with it is false), and an
+    unbounded key would take ``.inf``; neither is a value any key means.
+    """
+    if isinstance(config, dict):
+        for key, value in config.items():
+            require_finite_numbers(value, f"{where}.{key}" if where else str(key))
+    elif isinstance(config, list):
+        for i, value in enumerate(config):
+            require_finite_numbers(value, f"{where}.{i}")
+    elif isinstance(config, float) and not math.isfinite(config):
+        raise ConfigError(f"config key {where or '(top level)'}: {config} is not a finite number; give a number "
+                          "(leave the key out for its default, config/README.md)")
+
+
 def validate_config(config: dict, *, schema: dict | None = None) -> dict:
     """Validate *config* against the schema, filling defaults in place; returns it.
 
@@ -54,6 +71,7 @@ def validate_config(config: dict, *, schema: dict | None = None) -> dict:
     ConfigError
         With the key path, the bad value and the schema's rule.
     """
+    require_finite_numbers(config)
     schema = schema or load_schema()
     validator = _validator_with_defaults(schema)
     errors = sorted(validator.iter_errors(config), key=lambda e: list(e.absolute_path))
@@ -76,6 +94,7 @@ def check_config(config: dict) -> dict:
     :class:`~hydrorisk_gis.kernels.rain_climate.RainClass`, ``primary_scenario``, and from
     :func:`surface_mannings_n` ``mannings_n_by_code``, ``off_lane_mannings_n``).
     """
+    require_finite_numbers(config)  # the Snakefile calls this even when Snakemake's own validation passed
     from hydrorisk_gis.kernels.rain_climate import RainClass, validate_classes
 
     classes = []
@@ -175,13 +194,36 @@ def expand_paths(patterns: list[str], *, key: str, base: str | os.PathLike = "."
     return out
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader that refuses a key given twice in one mapping (plain YAML keeps the last, silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key '{key}' is given twice (first at line {seen[key] + 1}); keep one", key_node.start_mark)
+            seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep=deep)
+
+
+def _load_unique_keys(text: str):
+    """*text* parsed by :class:`_UniqueKeyLoader` (a safe loader: plain YAML, no Python tags)."""
+    loader = _UniqueKeyLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
 def load_config(path: str | os.PathLike) -> dict:
     """Read, validate (filling defaults) and check a workflow config file."""
     path = Path(path)
     if not path.is_file():
         raise DataFileError(f"config file '{path}' does not exist")
     try:
-        config = yaml.safe_load(path.read_text()) or {}
+        config = _load_unique_keys(path.read_text()) or {}
     except yaml.YAMLError as exc:
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         mark = getattr(exc, "problem_mark", None)
