@@ -23,14 +23,18 @@ from hydrorisk_gis.errors import DataFileError
 DISK_FULL_ERRNOS = frozenset(getattr(errno, name) for name in ("ENOSPC", "EDQUOT", "EFBIG") if hasattr(errno, name))
 
 
-def disk_full_message(exc: OSError, path: str | os.PathLike | None = None) -> str:
-    """One line for a write that ran out of space: what, where (*path*, else the error's file), how to fix."""
+def disk_full_message(exc: OSError, path: str | os.PathLike | None = None, *, certain: bool = True) -> str:
+    """One line for a write that ran out of space: what, where (*path*, else the error's file), how to fix.
+
+    *certain* False: the error does not say why (GDAL's "Write failed"); a full disk is the likely cause.
+    """
     target = path if path is not None else exc.filename
     where = f" '{target}'" if target else ""
     folder = f" in '{Path(target).parent}'" if target else ""
-    return (f"cannot write{where}: {exc.strerror or exc} (the disk is full, or a quota or file-size limit was "
-            f"reached); nothing was left half-written; free space{folder} or give an output folder on another "
-            "disk, and run again")
+    why = ("the disk is full, or a quota or file-size limit was reached" if certain
+           else "most often a full disk, a quota or a file-size limit")
+    return (f"cannot write{where}: {exc.strerror or exc} ({why}); nothing was left half-written; free "
+            f"space{folder} or give an output folder on another disk, and run again")
 
 
 def ensure_writable_dir(folder: str | os.PathLike, *, what: str = "output folder") -> Path:
@@ -95,6 +99,9 @@ def atomic_output(path: str | os.PathLike, *, suffix: str | None = None):
     except OSError as exc:
         if exc.errno in DISK_FULL_ERRNOS:
             raise DataFileError(disk_full_message(exc, path)) from None
+        if exc.errno is None and "write failed" in str(exc).lower():  # GDAL's (rasterio's) write error
+            raise DataFileError(disk_full_message(OSError(None, f"GDAL's write failed ({exc})"), path,
+                                                  certain=False)) from None
         raise
     finally:
         for leftover in (tmp, Path(str(tmp) + ".aux.xml")):
