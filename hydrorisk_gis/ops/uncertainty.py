@@ -1,0 +1,480 @@
+"""Uncertainty of H_R per road section (issue 13, item 3): Monte Carlo over the risk stage.
+
+The scheme. Eq. 14 averaged over a section's cells is
+
+    hr_mean_s = (1/n_s) Σ_cells Σ_V P(V) Σ_W P(W|S) Σ_j w_j · H_P(PM_{V,W,j}; α_V, β_V)
+
+(j: the Gauss–Hermite speed nodes, docs/model.md). PM depends on the films, friction,
+speeds and geometry, not on α, β, P(V) or P(W|S). So PM is computed once per cell,
+vehicle class, WFT class and speed node (``ops.risk.evaluate_cells(..., pm_nodes=True)``
+on the inputs stored in potential.tif, as the calibration does), binned per section and
+vehicle class in ln PM with its first two moments (``ops.calibrate.MomentAccumulator``:
+relative error below 1e-6 at the seed's α, β against the sum over every sample), and each
+Monte Carlo draw only re-evaluates Eq. 8 on the bins:
+
+- α, β (Eq. 8): ln α_V and ln(−β_V) shifted by normal draws ε_α, ε_β shared by every class
+  (one calibration gives one pair). Their SDs come from a calibration's 95 % profile
+  intervals when given (``(ln hi − ln lo) / (2·1.96)`` on the log scale; an open end falls
+  back to the Wald ``se``, then to the config), else from ``uncertainty.alpha_log_sd`` /
+  ``beta_log_sd``. The draws are independent: the calibration's ridge (α and β trade
+  against each other, docs/calibration.md) is not carried, which overstates the spread
+  along the ridge.
+- fleet shares P(V): Dirichlet(c·p) around the table's shares (mean p, SD
+  √(p(1 − p)/(c + 1)); c = ``uncertainty.fleet_concentration``).
+- rainfall frequency P(W|S): with the NOAA Atlas 14 upper and lower 90 % bound grids run
+  through the same rain-class stage, P = P_mean + t·(P_upper − P_mean) for t ≥ 0 and
+  P_mean + |t|·(P_lower − P_mean) for t < 0, with t = z / 1.645, z ~ N(0, 1), clipped at
+  ±``rain_t_max``: the bounds are the 5 % and 95 % points, the error is taken as one
+  systematic shift over the site (the bound grids are smooth), and H_R is linear in P, so
+  each draw is a combination of three binned tables per class (positive and negative
+  parts of the differences kept apart).
+
+Not sampled: Manning n and texture, which move the films and so PM itself — each would
+need WFT re-solves per draw. The mitigation scenarios (``mitigation.scenarios`` with
+``mannings_n`` or ``mpd_mm`` over the whole network) are the sensitivity runs for them
+(docs/uncertainty.md).
+
+Outputs per section: ``hr_p5``, ``hr_p50``, ``hr_p95`` (percentiles over the draws of
+hr_mean, probability per pass), the deterministic ``hr_mean`` of risk.tif, the draws'
+mean, and hotspot-rank stability: the rank by hr_mean in the run, and the share of draws
+in which a section is in the top N (``top_share``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from hydrorisk_gis.errors import DataFileError, InvalidArgumentError
+
+log = logging.getLogger(__name__)
+
+Z90 = 1.6448536269514722  # standard normal 95 % point: NOAA's bounds are a 90 % interval
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class UncertaintySpec:
+    """How the uncertain inputs are drawn (module docstring); SDs on the natural-log scale."""
+
+    draws: int = 500
+    seed: int = 1
+    alpha_log_sd: float = 0.15
+    beta_log_sd: float = 0.25
+    fleet_concentration: float | None = 100.0
+    rain_t_max: float = 1.5
+    top_n: int = 10
+
+    def check(self) -> None:
+        if not (isinstance(self.draws, int) and 10 <= self.draws <= 100_000):
+            raise InvalidArgumentError(f"draws {self.draws!r} must be an integer in 10-100000, e.g. 500")
+        for name in ("alpha_log_sd", "beta_log_sd"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0 <= v <= 2):
+                raise InvalidArgumentError(f"{name} {v!r} must be in [0, 2] (SD of the natural log), e.g. 0.15")
+        c = self.fleet_concentration
+        if c is not None and not (math.isfinite(c) and 1 <= c <= 1e6):
+            raise InvalidArgumentError(f"fleet concentration {c!r} must be in [1, 1e6] (or none: shares fixed)")
+        if not (0 <= self.rain_t_max <= 5):
+            raise InvalidArgumentError(f"rain_t_max {self.rain_t_max!r} must be in [0, 5], e.g. 1.5")
+        if not (isinstance(self.top_n, int) and self.top_n >= 1):
+            raise InvalidArgumentError(f"top_n {self.top_n!r} must be a positive integer, e.g. 10")
+
+
+def log_sds_from_calibration(path, *, default_alpha: float, default_beta: float) -> dict:
+    """SDs of ln α and ln(−β) from a calibration.json (profile intervals, else Wald se, else defaults)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            cal = json.load(f)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise DataFileError(f"calibration file '{path}' cannot be read ({exc}); give the calibration.json "
+                            "of `hydrorisk calibrate`") from None
+    out = {}
+    for key, default, sign in (("alpha", default_alpha, 1.0), ("beta", default_beta, -1.0)):
+        entry = cal.get(key) or {}
+        est = entry.get("estimate")
+        lo, hi = (entry.get("ci95") or [None, None])[:2]
+        source = "config"
+        sd = default
+        if est is not None and lo is not None and hi is not None and sign * lo > 0 and sign * hi > 0:
+            sd = abs(math.log(sign * hi) - math.log(sign * lo)) / (2 * Z95)
+            source = "calibration profile interval"
+        elif est is not None and entry.get("se") is not None and est != 0:
+            sd = abs(float(entry["se"]) / float(est))  # delta method: SD of ln|x| ≈ se / |x|
+            source = "calibration Wald se"
+        out[key] = {"log_sd": float(sd), "source": source, "estimate": est, "ci95": [lo, hi]}
+    return out
+
+
+# --- the binned model of a run -----------------------------------------------------------------
+
+@dataclass
+class SectionRiskModel:
+    """Per vehicle class, binned PM tables of each section (see the module docstring).
+
+    ``tables[v][name]`` is an :class:`~hydrorisk_gis.ops.calibrate.ExposureTable` over the
+    sections whose weights are P(V)-free passes per cell (Σ_j w_j · P(W|S) / n_s) for
+    ``name`` in ``mean`` and, with rain bounds, ``upper_pos``, ``upper_neg``,
+    ``lower_pos``, ``lower_neg`` (the positive and negative parts of P_bound − P_mean).
+    """
+
+    tables: list
+    shares: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    n_sections: int
+
+    @property
+    def has_rain_bounds(self) -> bool:
+        return "upper_pos" in self.tables[0]
+
+    def hr_mean(self, *, alpha_factor: float = 1.0, beta_factor: float = 1.0, shares=None, t: float = 0.0):
+        """hr_mean per section (probability per pass) for one set of inputs."""
+        shares = self.shares if shares is None else np.asarray(shares, dtype=float)
+        out = np.zeros(self.n_sections)
+        for v, tab in enumerate(self.tables):
+            a, b = self.alpha[v] * alpha_factor, self.beta[v] * beta_factor
+
+            def e(name):
+                return tab[name].expected_exposures(a, b)
+
+            value = e("mean")
+            if t > 0 and self.has_rain_bounds:
+                value = value + t * (e("upper_pos") - e("upper_neg"))
+            elif t < 0 and self.has_rain_bounds:
+                value = value + (-t) * (e("lower_pos") - e("lower_neg"))
+            out += shares[v] * value
+        return out
+
+
+def model_from_cells(section_of_cell, pm_nodes, node_weights, p_wft, *, shares, alpha, beta, n_sections,
+                     p_wft_upper=None, p_wft_lower=None, accumulators=None):
+    """Add one block of cells to the accumulators (or start them); returns the accumulators.
+
+    Parameters
+    ----------
+    section_of_cell : int array (N,)   section row of each cell (0..n_sections−1)
+    pm_nodes : array (V, W, J, N)      PM (g) per vehicle, WFT class, speed node, cell
+    node_weights : array (J,)          weights of the speed nodes (sum 1)
+    p_wft : array (W, N)               P(W|S) per class and cell (sum 1 over W)
+    p_wft_upper, p_wft_lower : arrays (W, N), optional   the same from the rain bounds
+    """
+    from hydrorisk_gis.ops.calibrate import MomentAccumulator
+
+    n_v = pm_nodes.shape[0]
+    weights = {"mean": p_wft}
+    if p_wft_upper is not None and p_wft_lower is not None:
+        du, dl = p_wft_upper - p_wft, p_wft_lower - p_wft
+        weights.update(upper_pos=np.maximum(du, 0), upper_neg=np.maximum(-du, 0),
+                       lower_pos=np.maximum(dl, 0), lower_neg=np.maximum(-dl, 0))
+    if accumulators is None:
+        accumulators = [{k: MomentAccumulator(n_sections) for k in weights} for _ in range(n_v)]
+    rows = np.broadcast_to(section_of_cell, pm_nodes.shape[1:])
+    for v in range(n_v):
+        for name, w in weights.items():
+            wt = w[:, None, :] * np.asarray(node_weights)[None, :, None]
+            accumulators[v][name].add(rows, pm_nodes[v], np.broadcast_to(wt, pm_nodes.shape[1:]))
+    return accumulators
+
+
+def finish_model(accumulators, cells_per_section, *, shares, alpha, beta) -> SectionRiskModel:
+    """Divide by the cells of each section: the tables then give hr_mean directly."""
+    from scipy import sparse
+
+    scale = sparse.diags(1.0 / np.maximum(cells_per_section, 1))
+    tables = []
+    for acc in accumulators:
+        t = {}
+        for name, a in acc.items():
+            tab = a.table()
+            t[name] = dataclasses.replace(tab, moments=tuple(sparse.csr_matrix(scale @ m) for m in tab.moments),
+                                          passes_nonpositive=tab.passes_nonpositive / np.maximum(cells_per_section, 1))
+        tables.append(t)
+    return SectionRiskModel(tables=tables, shares=np.asarray(shares, float), alpha=np.asarray(alpha, float),
+                            beta=np.asarray(beta, float), n_sections=int(len(cells_per_section)))
+
+
+def model_from_run(run_dir, *, rain_upper=None, rain_lower=None, block_rows: int = 64):
+    """The :class:`SectionRiskModel` of a finished run, its segments and the cells per segment."""
+    import geopandas as gpd
+    import rasterio
+
+    from hydrorisk_gis.io.rasters import read_grid_spec, require_same_grid
+    from hydrorisk_gis.ops.calibrate_run import _band_rows, _resolve_stored, run_paths
+    from hydrorisk_gis.ops.risk import evaluate_cells, load_block, read_potential_inputs
+
+    paths = run_paths(run_dir)
+    work = paths["work"]
+    inputs = read_potential_inputs(paths["potential"])
+    primary = inputs.scenarios[0]
+    inputs = dataclasses.replace(
+        inputs, operating=_resolve_stored(inputs.operating, work), surface=_resolve_stored(inputs.surface, work),
+        mpd=_resolve_stored(inputs.mpd, work),
+        wft_classes=[dataclasses.replace(w, path=None if w.path is None else _resolve_stored(w.path, work))
+                     for w in inputs.wft_classes], scenarios=[primary])
+    grid = read_grid_spec(inputs.surface, what="surface raster")
+    bounds = [p for p in (rain_upper, rain_lower) if p is not None]
+    if len(bounds) == 1:
+        raise InvalidArgumentError("give both rain-class rasters of the NOAA bounds (--rain-upper and --rain-lower), "
+                                   "or neither")
+    for path in [paths["rain_classes"], paths["operating"], *bounds]:
+        require_same_grid(grid, read_grid_spec(path), name_a=f"surface '{inputs.surface}'", name_b=f"'{path}'")
+    segments = gpd.read_file(paths["segments"])
+    seg_ids = segments["segment_id"].to_numpy(np.int64)
+    row_of_id = np.full(int(seg_ids.max()) + 2 if seg_ids.size else 1, -1, dtype=np.int64)
+    row_of_id[seg_ids] = np.arange(len(segments))
+    vehicles = inputs.fleet["classes"]
+    shares = np.array([v["share"] for v in vehicles], dtype=float)
+    alpha = np.array([v["alpha"] for v in vehicles], dtype=float)
+    beta = np.array([v["beta"] for v in vehicles], dtype=float)
+    classes = [w.name for w in inputs.wft_classes]
+    cells = np.zeros(len(segments))
+    acc = None
+    srcs = [rasterio.open(p) for p in (paths["operating"], paths["rain_classes"], *bounds)]
+    try:
+        for r0 in range(0, grid.height, block_rows):
+            nr = min(block_rows, grid.height - r0)
+            block = load_block(inputs, grid, r0, nr)
+            idx = block["index"]
+            if idx.size == 0:
+                continue
+            sid = _band_rows(srcs[0], "segment_id", r0, nr, paths["operating"])[idx]
+            pws = [np.stack([_band_rows(s, f"p_{c}", r0, nr, s.name)[idx] for c in classes]) for s in srcs[1:]]
+            known = np.isfinite(sid) & (sid >= 0) & (sid < row_of_id.size)
+            rows = np.full(sid.shape, -1, dtype=np.int64)
+            rows[known] = row_of_id[sid[known].astype(np.int64)]
+            keep = (rows >= 0) & np.all([np.all(np.isfinite(p), axis=0) for p in pws], axis=0)
+            if not keep.any():
+                continue
+            sub = {k: (val[..., keep] if isinstance(val, np.ndarray) and val.shape[-1:] == idx.shape else val)
+                   for k, val in block.items()}
+            res = evaluate_cells(sub, inputs, pm_nodes=True)
+            pws = [p[:, keep] / p[:, keep].sum(axis=0) for p in pws]
+            acc = model_from_cells(rows[keep], res["pm_nodes_g"][0], res["node_weights"], pws[0], shares=shares,
+                                   alpha=alpha, beta=beta, n_sections=len(segments),
+                                   p_wft_upper=pws[1] if bounds else None, p_wft_lower=pws[2] if bounds else None,
+                                   accumulators=acc)
+            cells += np.bincount(rows[keep], minlength=len(segments))
+    finally:
+        for s in srcs:
+            s.close()
+    if acc is None:
+        raise DataFileError(f"no pavement cell of '{run_dir}' belongs to a road section; check the run")
+    model = finish_model(acc, cells, shares=shares, alpha=alpha, beta=beta)
+    return model, segments, cells, {"scenario": primary.name, "wft_classes": classes,
+                                    "vehicles": [v["name"] for v in vehicles]}
+
+
+# --- the draws -----------------------------------------------------------------------------------
+
+def sample_inputs(spec: UncertaintySpec, shares, *, rain: bool, alpha_log_sd=None, beta_log_sd=None) -> dict:
+    """The draws of every uncertain input (seeded, deterministic)."""
+    rng = np.random.default_rng(spec.seed)
+    n = spec.draws
+    sa = spec.alpha_log_sd if alpha_log_sd is None else alpha_log_sd
+    sb = spec.beta_log_sd if beta_log_sd is None else beta_log_sd
+    # the order of the generator's calls is fixed so that a draw's inputs do not depend on which are on
+    z_alpha, z_beta, z_rain = rng.standard_normal(n), rng.standard_normal(n), rng.standard_normal(n)
+    shares = np.asarray(shares, dtype=float)
+    if spec.fleet_concentration is not None and shares.size > 1:
+        fleet = rng.dirichlet(spec.fleet_concentration * shares, size=n)
+    else:
+        fleet = np.broadcast_to(shares, (n, shares.size)).copy()
+    t = np.clip(z_rain / Z90, -spec.rain_t_max, spec.rain_t_max) if rain else np.zeros(n)
+    return {"alpha_factor": np.exp(sa * z_alpha), "beta_factor": np.exp(sb * z_beta), "shares": fleet, "t": t}
+
+
+def monte_carlo(model: SectionRiskModel, samples: dict, *, chunk: int = 256) -> np.ndarray:
+    """hr_mean per draw and section (draws × sections), Eq. 8 evaluated for a chunk of draws at once.
+
+    The same sums as :meth:`SectionRiskModel.hr_mean` (which the tests compare), with the
+    bins' H_P and its derivatives as (bins × draws) matrices.
+    """
+    from hydrorisk_gis.ops.calibrate import hydroplaning_potential_log_derivatives
+
+    n = samples["t"].size
+    out = np.zeros((n, model.n_sections))
+    t_all = samples["t"]
+    compact = []  # only the ln PM bins that hold passes: Eq. 8 is evaluated there alone
+    for tab in model.tables:
+        cols = np.unique(np.concatenate([m.indices for t in tab.values() for m in t.moments]))
+        compact.append((tab, cols, {name: tuple(m[:, cols] for m in t.moments) for name, t in tab.items()}))
+    for c0 in range(0, n, chunk):
+        sl = slice(c0, min(n, c0 + chunk))
+        t = t_all[sl]
+        for v, (tab, cols, moments) in enumerate(compact):
+            alpha = model.alpha[v] * samples["alpha_factor"][sl]
+            beta = model.beta[v] * samples["beta_factor"][sl]
+            centres = tab["mean"].log_pm_centres[cols][:, None]
+            h, d1, d2 = hydroplaning_potential_log_derivatives(centres, alpha=alpha[None, :], beta=beta[None, :])
+
+            def e(name):
+                m0, m1, m2 = moments[name]
+                value = m0 @ h + m1 @ d1 + 0.5 * (m2 @ d2) + tab[name].passes_nonpositive[:, None]
+                return np.maximum(value, 0.0)  # (sections, draws)
+
+            value = e("mean")
+            if model.has_rain_bounds:
+                up, lo = np.maximum(t, 0.0), np.maximum(-t, 0.0)
+                if np.any(up > 0):
+                    value = value + up[None, :] * (e("upper_pos") - e("upper_neg"))
+                if np.any(lo > 0):
+                    value = value + lo[None, :] * (e("lower_pos") - e("lower_neg"))
+            out[sl] += (samples["shares"][sl, v][:, None] * value.T)
+    return out
+
+
+def rank_descending(values: np.ndarray) -> np.ndarray:
+    """Ranks (1 = largest) along the last axis of a 2-D array; NaN last; ties by position."""
+    v = np.atleast_2d(np.where(np.isfinite(values), values, -np.inf))
+    order = np.argsort(-v, axis=1, kind="stable")
+    ranks = np.empty_like(order)
+    ranks[np.arange(v.shape[0])[:, None], order] = np.arange(1, v.shape[1] + 1)[None, :]
+    return ranks
+
+
+def summarise(draws: np.ndarray, deterministic: np.ndarray, *, top_n: int, valid: np.ndarray) -> dict:
+    """Percentiles per section and the rank stability of the top *top_n*."""
+    d = draws[:, valid]
+    det = deterministic[valid]
+    out = {k: np.full(draws.shape[1], np.nan) for k in ("hr_p5", "hr_p50", "hr_p95", "hr_mc_mean", "top_share",
+                                                        "rank_p5", "rank_p95")}
+    rank_det = np.full(draws.shape[1], 0, dtype=np.int64)
+    if d.shape[1] == 0:
+        return {**out, "rank": rank_det}
+    p5, p50, p95 = np.percentile(d, [5, 50, 95], axis=0)
+    ranks = rank_descending(d)
+    rdet = rank_descending(det[None, :])[0]
+    out["hr_p5"][valid], out["hr_p50"][valid], out["hr_p95"][valid] = p5, p50, p95
+    out["hr_mc_mean"][valid] = d.mean(axis=0)
+    out["top_share"][valid] = (ranks <= top_n).mean(axis=0)
+    # the best and worst ranks a section takes in 90 % of the draws (rank 1 = worst section)
+    out["rank_p5"][valid], out["rank_p95"][valid] = np.percentile(ranks, [5, 95], axis=0, method="nearest")
+    rank_det[valid] = rdet
+    out["rank"] = rank_det
+    return out
+
+
+def uncertainty_run(run_dir, *, spec: UncertaintySpec, output, json_path, csv_path=None, figure=None,
+                    calibration=None, rain_upper=None, rain_lower=None) -> dict:
+    """The whole stage: binned model, draws, bands, and the files (uncertainty.gpkg, JSON, CSV, figure)."""
+    import pandas as pd
+    import pyogrio
+    import rasterio
+
+    from hydrorisk_gis.io.atomic import atomic_output, write_json
+    from hydrorisk_gis.ops.calibrate_run import _band_rows, run_paths
+
+    spec.check()
+    t0 = time.perf_counter()
+    sds = {"alpha": {"log_sd": spec.alpha_log_sd, "source": "config"},
+           "beta": {"log_sd": spec.beta_log_sd, "source": "config"}}
+    if calibration:
+        sds = log_sds_from_calibration(calibration, default_alpha=spec.alpha_log_sd, default_beta=spec.beta_log_sd)
+    model, segments, cells, meta = model_from_run(run_dir, rain_upper=rain_upper, rain_lower=rain_lower)
+    t_model = time.perf_counter() - t0
+    samples = sample_inputs(spec, model.shares, rain=model.has_rain_bounds, alpha_log_sd=sds["alpha"]["log_sd"],
+                            beta_log_sd=sds["beta"]["log_sd"])
+    draws = monte_carlo(model, samples)
+    nominal = model.hr_mean()
+    # the deterministic hr_mean from risk.tif (the risk stage's own numbers; the segments' hr_mean)
+    paths = run_paths(run_dir)
+    with rasterio.open(paths["risk"]) as risk, rasterio.open(paths["operating"]) as op:
+        hr = _band_rows(risk, "hydroplaning_risk", 0, risk.height, paths["risk"])
+        sid = _band_rows(op, "segment_id", 0, op.height, paths["operating"])
+    ok = np.isfinite(hr) & np.isfinite(sid) & (sid >= 0)
+    seg_ids = segments["segment_id"].to_numpy(np.int64)
+    n_ids = int(max(seg_ids.max(), np.nanmax(sid[ok]) if ok.any() else 0)) + 1
+    count = np.bincount(sid[ok].astype(np.int64), minlength=n_ids)
+    total = np.bincount(sid[ok].astype(np.int64), hr[ok], minlength=n_ids)
+    det = np.where(count[seg_ids] > 0, total[seg_ids] / np.maximum(count[seg_ids], 1), np.nan)
+    valid = (cells > 0) & np.isfinite(det)
+    stats = summarise(draws, det, top_n=spec.top_n, valid=valid)
+    check = float(np.nanmax(np.abs(nominal[valid] - det[valid]) / np.maximum(det[valid], 1e-12))) if valid.any() else 0
+
+    keys = [c for c in ("segment_id", "road_id", "direction", "lane_index", "station_from_m", "station_to_m")
+            if c in segments.columns]
+    table = segments[keys + ["geometry"]].copy()
+    table["hr_mean"] = det
+    for k in ("hr_p5", "hr_p50", "hr_p95", "hr_mc_mean"):
+        table[k] = stats[k]
+    table["rank"] = pd.array(np.where(valid, stats["rank"], 0), dtype="Int64")
+    table.loc[~valid, "rank"] = pd.NA
+    table["top_share"] = stats["top_share"]
+    table["rank_p5"], table["rank_p95"] = stats["rank_p5"], stats["rank_p95"]
+    table = table[valid].sort_values("rank").reset_index(drop=True)
+    with atomic_output(output) as tmp:
+        pyogrio.write_dataframe(table, tmp, layer="uncertainty", driver="GPKG")
+    if csv_path:
+        with atomic_output(csv_path) as tmp:
+            table.drop(columns="geometry").to_csv(tmp, index=False, float_format="%.6g")
+    top = table[table["rank"] <= spec.top_n]
+    summary = {
+        "scheme": "Monte Carlo over the risk stage on binned PM (docs/uncertainty.md)",
+        "draws": spec.draws, "seed": spec.seed, "top_n": spec.top_n, "scenario": meta["scenario"],
+        "inputs": {
+            "alpha": sds["alpha"], "beta": sds["beta"],
+            "fleet_shares": {"distribution": "Dirichlet(c * shares)", "concentration": spec.fleet_concentration,
+                             "shares": dict(zip(meta["vehicles"], model.shares.tolist()))},
+            "rainfall_frequency": ({"distribution": "t = z/1.645 between the mean and the 90 % bound rasters",
+                                    "t_max": spec.rain_t_max, "upper": str(rain_upper), "lower": str(rain_lower)}
+                                   if model.has_rain_bounds else "not sampled (no bound rasters)"),
+            "not_sampled": ["Manning n", "texture (MPD)"],
+        },
+        "binning_check_max_rel_error_vs_risk_tif": check,
+        "sections": int(valid.sum()),
+        "hr_mean_network": {"deterministic": float(np.nanmean(det[valid])),
+                            "p5": float(np.percentile(draws[:, valid].mean(axis=1), 5)),
+                            "p50": float(np.percentile(draws[:, valid].mean(axis=1), 50)),
+                            "p95": float(np.percentile(draws[:, valid].mean(axis=1), 95))},
+        "top": [{"segment_id": int(r.segment_id), "rank": int(r.rank), "hr_mean": float(r.hr_mean),
+                 "hr_p5": float(r.hr_p5), "hr_p95": float(r.hr_p95), "top_share": float(r.top_share)}
+                for r in top.itertuples()],
+        "seconds": {"model": t_model, "total": time.perf_counter() - t0},
+    }
+    write_json(json_path, summary)
+    if figure:
+        uncertainty_figure(table, summary, figure)
+    return summary
+
+
+def uncertainty_figure(table, summary, path) -> None:
+    """hr_mean with its 5–95 % band along the road, and the top sections' rank stability."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hydrorisk_gis.io.atomic import atomic_output
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [2, 1]})
+    ax = axes[0]
+    groups = table.groupby(["direction", "lane_index"]) if {"direction", "lane_index"} <= set(table.columns) \
+        else [("all", table)]
+    for key, g in groups:
+        g = g.sort_values("station_from_m")
+        x = 0.5 * (g["station_from_m"] + g["station_to_m"])
+        line, = ax.plot(x, g["hr_mean"], lw=1, label=f"direction {key[0]}, lane {key[1]}" if key != "all" else "H_R")
+        ax.fill_between(x, g["hr_p5"], g["hr_p95"], color=line.get_color(), alpha=0.25, lw=0)
+    ax.set_yscale("log")
+    ax.set_xlabel("station (m)")
+    ax.set_ylabel("H_R mean per section (probability per pass)")
+    ax.set_title(f"H_R and its 5-95 % band over {summary['draws']} draws")
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    top = table[table["rank"] <= summary["top_n"]].sort_values("rank")
+    ax.barh([f"#{int(r)} seg {int(s)}" for r, s in zip(top["rank"], top["segment_id"])][::-1],
+            top["top_share"].to_numpy()[::-1], color="tab:purple")
+    ax.set_xlim(0, 1)
+    ax.set_xlabel(f"share of draws in the top {summary['top_n']}")
+    ax.set_title("Hotspot rank stability")
+    fig.tight_layout()
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
