@@ -15,14 +15,15 @@ import click
 from hydrorisk_gis.commands import options
 from hydrorisk_gis.ops.wft.options import (DEFAULT_HYBRID_MAX_WINDOW_CELLS, DEFAULT_HYBRID_PAD_M,
                                            DEFAULT_HYBRID_WFT_MM, DEFAULT_MANNINGS_N, DEFAULT_MAX_SIMULATED_S,
-                                           DEFAULT_STEADY_TOL, SOLVERS)
+                                           DEFAULT_PONDED_MIN_MM, DEFAULT_STEADY_TOL, SOLVERS)
 
 log = logging.getLogger(__name__)
 
 
 @click.command(name="wft")
 @click.argument("surface", type=click.Path(dir_okay=False))
-@options.output("WFT.tif to write: band 1 wft_mm (mm above the texture), same grid and nodata as SURFACE.")
+@options.output("WFT.tif to write: band 1 wft_mm (mm above the texture), then velocity_x_m_s, velocity_y_m_s "
+                "(--velocity), ponded_depth_mm and ponded; same grid and nodata as SURFACE.")
 @click.option("--intensity", "intensity_mm_h", required=True, type=float, help="Rain intensity (mm/h), > 0.")
 @click.option("--solver", type=click.Choice(SOLVERS), default="kinematic", show_default=True,
               help="Water film solver (docs/wft.md).")
@@ -61,10 +62,14 @@ log = logging.getLogger(__name__)
                                                  example="0.001"),
               default=DEFAULT_STEADY_TOL, show_default=True,
               help="Dynamic, hybrid: steady when |outflow - rain| / rain stays below this.")
+@click.option("--ponded-min-mm", type=options.NON_NEGATIVE, default=DEFAULT_PONDED_MIN_MM, show_default=True,
+              help="Depth (mm) of a filled depression from which it is a pond: band 'ponded' = 1 there, and the "
+                   "film counts the pond up to this depth only (its whole depth is band 'ponded_depth_mm'; "
+                   "docs/wft.md, Ponds).")
 @click.option("--report", "report", type=click.Path(dir_okay=False), default=None, help="REPORT.json to write.")
 def command(surface, output, intensity_mm_h, solver, mannings_n, mpd_mm, mask, routing, duration_s, tile_size,
             workers, min_slope, depth_out, velocity, laminar, hybrid_wft_mm, hybrid_pad_m, hybrid_max_window_cells,
-            max_simulated_s, steady_tol, report):
+            max_simulated_s, steady_tol, ponded_min_mm, report):
     """Water film thickness on SURFACE (a GDAL raster in a projected CRS in metres) for one intensity."""
     from hydrorisk_gis.io.atomic import atomic_output, check_writable
     from hydrorisk_gis.ops import wft as ops
@@ -76,7 +81,7 @@ def command(surface, output, intensity_mm_h, solver, mannings_n, mpd_mm, mask, r
                              velocity=velocity, regime="laminar" if laminar else "manning",
                              hybrid_wft_mm=hybrid_wft_mm, hybrid_pad_m=hybrid_pad_m,
                              hybrid_max_window_cells=hybrid_max_window_cells, max_simulated_s=max_simulated_s,
-                             steady_tol=steady_tol)
+                             steady_tol=steady_tol, ponded_min_mm=ponded_min_mm)
     if report is not None:
         # the report is written only when the rasters are: one failure, no output at all
         with atomic_output(report) as tmp_report:

@@ -19,7 +19,10 @@ Formulas
   should be used.
 - Water film thickness above the texture (DESIGN §4.1 step 4):
   ``WFT = max(0, 1000 (h + d_p) - TXD)`` mm with the ponded depth ``d_p`` (m) and the
-  texture depth ``TXD = ETD = 0.2 + 0.8 MPD`` mm (ASTM E1845).
+  texture depth ``TXD = ETD = 0.2 + 0.8 MPD`` mm (ASTM E1845). With a pond cap
+  ``d_c`` (``ponded_cap_mm``, docs/wft.md "Ponds"): ``WFT = max(0, 1000 (h +
+  min(d_p, d_c)) - TXD)``: a filled depression deeper than ``d_c`` (a pond, flagged by
+  the caller) adds ``d_c`` to the film, not its whole depth.
 - Depth-averaged velocity: ``|u| = q / (h + d_p)`` along the D∞ direction.
 """
 
@@ -79,11 +82,27 @@ def laminar_depth_m(unit_discharge_m2_s, slope, *, k_laminar: float = 24.0, nu_m
         return np.cbrt(k_laminar * nu_m2_s * q / (8.0 * G_M_S2 * np.asarray(slope, dtype=np.float64)))
 
 
-def film_thickness_mm(depth_m, ponded_depth_m, txd_mm):
-    """WFT above the texture, ``max(0, 1000 (h + d_p) - TXD)`` (mm); NaN stays NaN."""
-    total_mm = 1000.0 * (np.asarray(depth_m, dtype=np.float64) + np.asarray(ponded_depth_m, dtype=np.float64))
+def film_thickness_mm(depth_m, ponded_depth_m, txd_mm, *, ponded_cap_mm=None):
+    """WFT above the texture, ``max(0, 1000 (h + d_p) - TXD)`` (mm); NaN stays NaN.
+
+    With *ponded_cap_mm* = d_c (mm), the ponded depth counts up to d_c:
+    ``max(0, 1000 (h + min(d_p, d_c / 1000)) - TXD)`` (docs/wft.md "Ponds"); cells with
+    d_p ≤ d_c get exactly the uncapped value.
+    """
+    ponded = np.asarray(ponded_depth_m, dtype=np.float64)
+    if ponded_cap_mm is not None:
+        ponded = capped_ponded_depth_m(ponded, ponded_cap_mm)
+    total_mm = 1000.0 * (np.asarray(depth_m, dtype=np.float64) + ponded)
     with np.errstate(invalid="ignore"):
         return np.where(np.isnan(total_mm), np.nan, np.maximum(0.0, total_mm - txd_mm))
+
+
+def capped_ponded_depth_m(ponded_depth_m, ponded_cap_mm):
+    """The ponded depth that counts in the film, ``min(d_p, d_c / 1000)`` (m; NaN stays NaN)."""
+    cap_m = float(ponded_cap_mm) / 1000.0
+    ponded = np.asarray(ponded_depth_m, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return np.where(ponded > cap_m, cap_m, ponded)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -131,7 +150,7 @@ def _sheet_flow_kernel(sca, slope, ponded, theta, n, i_m_s, min_slope, laminar, 
 
 def sheet_flow(sca_m, slope, ponded_depth_m, flow_dir_rad, *, intensity_mm_h, mannings_n=0.015,
                txd_mm=0.0, min_slope: float = DEFAULT_MIN_SLOPE, regime: str = "manning",
-               k_laminar: float = 24.0, velocity: bool = True) -> dict[str, np.ndarray]:
+               k_laminar: float = 24.0, velocity: bool = True, ponded_cap_mm=None) -> dict[str, np.ndarray]:
     """Steady kinematic water depth, WFT and velocity on cells of a routed surface.
 
     Parameters
@@ -158,6 +177,9 @@ def sheet_flow(sca_m, slope, ponded_depth_m, flow_dir_rad, *, intensity_mm_h, ma
         Laminar resistance constant K (``f = K / Re``, ``Re = q / ν``).
     velocity : bool
         Compute the velocity (NaN bands otherwise, which saves time).
+    ponded_cap_mm : float, optional
+        Pond cap d_c (mm): the ponded depth counts in ``wft_mm`` up to d_c
+        (:func:`film_thickness_mm`); ``water_depth_m`` keeps the whole depth.
 
     Returns
     -------
@@ -183,6 +205,6 @@ def sheet_flow(sca_m, slope, ponded_depth_m, flow_dir_rad, *, intensity_mm_h, ma
     depth, water, q, vx, vy, flag = _sheet_flow_kernel(
         np.ascontiguousarray(sca), field(slope), ponded, field(flow_dir_rad), field(mannings_n), i_m_s,
         float(min_slope), regime == "laminar", float(k_laminar), NU_WATER_M2_S, bool(velocity))
-    wft = film_thickness_mm(depth, ponded, field(txd_mm))
+    wft = film_thickness_mm(depth, ponded, field(txd_mm), ponded_cap_mm=ponded_cap_mm)
     return {"depth_m": depth, "water_depth_m": water, "wft_mm": wft, "unit_discharge_m2_s": q,
             "velocity_x_m_s": vx, "velocity_y_m_s": vy, "min_slope_flag": flag}

@@ -131,7 +131,7 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
                        hr_parts: dict[str, np.ndarray] | None = None,
                        wft_mm_by_class: dict[str, np.ndarray] | None = None,
                        min_pm_g: np.ndarray | None = None, cell_area_m2: float = 1.0,
-                       rank_by: str = "hr_film_p95"):
+                       rank_by: str = "hr_film_p95", ponded: np.ndarray | None = None):
     """Summarise per-cell H_R, its parts, WFT and PM over the road sections.
 
     Parameters
@@ -156,7 +156,11 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
         Minimum performance margin over the fleet and WFT classes (g); gives
         ``min_pm_g`` (the minimum over the section).
     cell_area_m2 : float
-        Area of one cell (m²), for ``pavement_area_m2``.
+        Area of one cell (m²), for ``pavement_area_m2`` and ``ponded_area_m2``.
+    ponded : ndarray (H, W), optional
+        1 on ponds (band ``ponded`` of the WFT rasters: filled depressions deeper than
+        ``wft.ponded_min_mm``), else 0; gives ``ponded_area_m2``, the area of the
+        section's cells on a pond (m²; docs/wft.md "Ponds").
     rank_by : str
         One of :data:`RANK_FIELDS`: the column the rank is taken from (descending;
         rank 1 = worst).  Ties are broken by the maximum of the same quantity
@@ -172,7 +176,8 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
         *hr_parts* ``hr_dry_mean``, ``hr_wet_grip_mean``, ``hr_film_mean`` (they add
         up to ``hr_mean``), ``hr_film_max``, ``hr_film_p95`` and ``mechanism``
         (``dry`` / ``wet_grip`` / ``film``: the largest of the three means; empty when
-        they are all zero), ``wft_max_<k>_mm``, ``min_pm_g``, ``exposures_per_year``
+        they are all zero), ``wft_max_<k>_mm``, ``min_pm_g``, ``ponded_area_m2`` (with
+        *ponded*), ``exposures_per_year``
         and ``film_exposures_per_year`` (see the module docstring; NaN where
         ``lane_aadt`` is unknown) and ``rank``.
     """
@@ -187,6 +192,7 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
     shape = hr.shape
     _require_shape("segment_id grid", segment_id_grid, shape)
     _require_shape("min_pm_g", min_pm_g, shape)
+    _require_shape("ponded", ponded, shape)
     parts = _check_parts(hr_parts, shape)
     if parts is None and "film" in rank_by:
         raise InvalidArgumentError(f"rank_by {rank_by!r} needs the film part of H_R (hr_parts), which was not given; "
@@ -204,6 +210,8 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
         columns[f"wft_max_{name}_mm"] = np.asarray(grid, dtype=np.float64)[inside]
     if min_pm_g is not None:
         columns["min_pm_g"] = np.asarray(min_pm_g, dtype=np.float64)[inside]
+    if ponded is not None:
+        columns["ponded"] = (np.nan_to_num(np.asarray(ponded, dtype=np.float64)) == 1)[inside]
     cells = pd.DataFrame(columns)
     grouped = cells.groupby("segment_id", sort=True)
     stats = pd.DataFrame({
@@ -221,6 +229,8 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
         stats[f"wft_max_{name}_mm"] = grouped[f"wft_max_{name}_mm"].max()
     if min_pm_g is not None:
         stats["min_pm_g"] = grouped["min_pm_g"].min()
+    if ponded is not None:
+        stats["ponded_cells"] = grouped["ponded"].sum()
 
     out = segments.copy()
     ids = out["segment_id"].astype(np.int64)
@@ -229,6 +239,8 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
         out[column] = joined[column].to_numpy()
     out["n_cells"] = out["n_cells"].fillna(0).astype(np.int64)
     out["pavement_area_m2"] = out["n_cells"] * float(cell_area_m2)
+    if ponded is not None:
+        out["ponded_area_m2"] = out.pop("ponded_cells").fillna(0).astype(np.int64) * float(cell_area_m2)
     if parts is not None:
         means = out[[f"hr_{m}_mean" for m in MECHANISMS]].to_numpy(dtype=np.float64)
         out["mechanism"] = pd.array(_largest_part(means), dtype=object)

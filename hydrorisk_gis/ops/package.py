@@ -200,6 +200,8 @@ class PackageInputs:
     vehicle_names: list
     rain_json: dict
     fleet_json: dict
+    #: 1 where a rain class's WFT raster flags a pond (band ``ponded``), else 0; None when no WFT raster has the band
+    ponded: np.ndarray | None = None
 
 
 def read_package_inputs(work: str | os.PathLike) -> PackageInputs:
@@ -236,13 +238,17 @@ def read_package_inputs(work: str | os.PathLike) -> PackageInputs:
     require_same_grid(grid, op_grid, name_a=str(risk_path), name_b=str(operating_path))
     wft: dict[str, np.ndarray] = {}
     wft_paths = []
+    ponded = None
     for name in wet_names:
         path = work / "wft" / f"wft_{name}.tif"
-        bands, wgrid = read_named_bands(path, names=["wft_mm"], what=f"WFT raster of rain class '{name}'",
+        bands, wgrid = read_named_bands(path, names=["wft_mm", "ponded"], what=f"WFT raster of rain class '{name}'",
                                         required=("wft_mm",))
         require_same_grid(grid, wgrid, name_a=str(risk_path), name_b=str(path))
         wft[name] = bands["wft_mm"]
         wft_paths.append(path)
+        if "ponded" in bands:  # the same routing for every class: the union guards against mixed runs
+            flag = np.nan_to_num(bands["ponded"]) == 1
+            ponded = flag if ponded is None else ponded | flag
     segments_path = work / "segments.gpkg"
     if not segments_path.is_file():
         raise DataFileError(f"segments file '{segments_path}' does not exist; run `hydrorisk operating` first")
@@ -254,7 +260,8 @@ def read_package_inputs(work: str | os.PathLike) -> PackageInputs:
     return PackageInputs(grid=grid, risk=risk, risk_path=risk_path, operating=operating, operating_path=operating_path,
                          wft=wft, wft_paths=wft_paths, segments=segments, segments_path=segments_path,
                          wet_names=wet_names, dominant_rain_names=dominant_rain_names, vehicle_names=vehicle_names,
-                         rain_json=rain_json, fleet_json=fleet_json)
+                         rain_json=rain_json, fleet_json=fleet_json,
+                         ponded=None if ponded is None else ponded.astype(np.float64))
 
 
 def raster_layers(risk: dict, wft: dict, wet_names: list[str]) -> list:
@@ -418,7 +425,7 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
     chosen_max = float(np.nanmax(chosen)) if np.isfinite(chosen).any() else float("nan")
     seg_stats = segment_statistics(data.segments, segment_id_grid=operating["segment_id"], hr=hr, hr_parts=hr_parts,
                                    wft_mm_by_class=data.wft, min_pm_g=min_pm, cell_area_m2=grid.resolution_m ** 2,
-                                   rank_by=rank_by)
+                                   rank_by=rank_by, ponded=data.ponded)
     hotspots = find_hotspots(hr, transform=grid.transform, crs=grid.crs, threshold=threshold_used,
                              hr_parts=hr_parts, on=hotspot_on, min_area_m2=hotspot_min_area_m2,
                              dominant_rain_class=risk.get("dominant_rain_class"),

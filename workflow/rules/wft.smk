@@ -76,6 +76,7 @@ rule wft:
         duration=opt("--duration-s", config["wft"]["duration_s"]),
         tile_size=config["wft"]["tile_size"],
         velocity=opt("--velocity", config["wft"]["velocity"]),
+        ponded=config["wft"]["ponded_min_mm"],
         hybrid=(f"--hybrid-wft-mm {config['wft']['hybrid_wft_mm']} --hybrid-pad-m {config['wft']['hybrid_pad_m']}"
                 f" --hybrid-max-window-cells {config['wft']['hybrid_max_window_cells']}"
                 if config["wft"]["solver"] == "hybrid" else ""),
@@ -94,4 +95,4 @@ rule wft:
         "hydrorisk wft {input.surface} -o {output.wft} --intensity {params.intensity} --solver {params.solver}"
         " {params.routing} {params.mask} --mannings-n {input.mannings_n} --mpd-mm {input.mpd}"
         " {params.duration} --tile-size {params.tile_size} --workers {threads}"
-        " {params.velocity} {params.hybrid} {params.steady} --depth-out {output.depth} --report {output.report} > {log} 2>&1"
+        " {params.velocity} --ponded-min-mm {params.ponded} {params.hybrid} {params.steady} --depth-out {output.depth} --report {output.report} > {log} 2>&1"

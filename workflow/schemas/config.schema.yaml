@@ -415,6 +415,16 @@ properties:
         minimum: 1
         default: 40000
         description: Hybrid solver - most cells (padding included) of one dynamic window; a larger window is split into pieces with their own padding (at least (2 x padding + 1)^2 cells; docs/wft.md).
+      ponded_min_mm:
+        type: number
+        minimum: 0
+        default: 10.0
+        description: >
+          Depth (mm) of a filled depression from which it is a pond - band 'ponded' = 1 in the WFT
+          rasters, ponded_area_m2 per segment - and from which it adds no more to the film (a
+          2.5 m sink of a DEM is not a 2500 mm film; the whole depth is band ponded_depth_mm;
+          docs/wft.md, Ponds). 10 mm: about a new tire's tread depth plus the texture, the top of
+          the water depths of Gallaway et al. (1979).
       max_simulated_s:
         type: number
         exclusiveMinimum: 0

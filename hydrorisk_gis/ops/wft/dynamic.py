@@ -24,9 +24,9 @@ from hydrorisk_gis.io.windows import WindowWriter
 from hydrorisk_gis.kernels.shallow_water import LocalInertialResult, run_local_inertial
 from hydrorisk_gis.ops.tiling import Tile
 from hydrorisk_gis.ops.wft.dynamic_tiled import RasterSource, run_local_inertial_tiled
-from hydrorisk_gis.ops.wft.options import BAND_UNITS, GDAL_CACHE_MB, WftJob, film_mm
+from hydrorisk_gis.ops.wft.options import BAND_UNITS, GDAL_CACHE_MB, WftJob, film_mm, ponded_bands
 from hydrorisk_gis.ops.wft.progress import SolverProgress, not_steady_advice
-from hydrorisk_gis.ops.wft.routing import kinematic_min_slope_cells
+from hydrorisk_gis.ops.wft.routing import dynamic_routing
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +44,11 @@ def solve_dynamic(job: WftJob) -> dict:
     whole = Tile(0, 0, 0, z.shape[0], 0, z.shape[1]).window
     n = job.mannings_n.read(whole, domain)
     txd = job.texture_depth_mm(whole, domain)
-    min_slope, flagged = kinematic_min_slope_cells(job)
+    routing, min_slope, flagged = dynamic_routing(job)
+    try:
+        pond = routing.read(Tile(0, 0, 0, z.shape[0], 0, z.shape[1]), ["ponded_depth_m"])["ponded_depth_m"]
+    finally:
+        routing.close()
     log.info("dynamic: %d cells, %s", int(domain.sum()),
              f"{options.duration_s} s from dry" if options.duration_s else "to steady state")
     res = run_local_inertial(z, dx_m=surface.dx_m, rain_m_s=options.rain_m_s,
@@ -52,27 +56,29 @@ def solve_dynamic(job: WftJob) -> dict:
                              duration_s=options.duration_s, threads=options.workers,
                              steady_tol=options.steady_tol, max_simulated_s=options.max_simulated_s,
                              progress=solver_progress("dynamic", job))
-    bands = _wft_bands(job, res.depth_m, res.velocity_x_m_s, res.velocity_y_m_s, txd, domain)
+    bands = _wft_bands(job, res.depth_m, res.velocity_x_m_s, res.velocity_y_m_s, txd, domain, pond)
     tags = _tags(job)
     write_raster(job.out_path, bands, surface.grid, nodata=job.nodata, tags=tags)
     if job.depth_out is not None:
         write_raster(job.depth_out, {"water_depth_m": np.where(domain, res.depth_m, np.nan)}, surface.grid,
                      nodata=job.nodata, units="m", tags=tags)
     return dynamic_report(res, job, cells=int(domain.sum()), min_slope=min_slope, flagged=flagged,
-                          wft_max_mm=float(np.nanmax(bands["wft_mm"])), tile_size=None, tiles=1)
+                          wft_max_mm=float(np.nanmax(bands["wft_mm"])), tile_size=None, tiles=1,
+                          ponded_cells=int(np.count_nonzero(bands["ponded"] == 1)))
 
 
 def _solve_tiled(job: WftJob) -> dict:
     """The dynamic solver tile by tile: for a surface larger than one tile."""
     surface, options = job.surface, job.options
-    min_slope, flagged = kinematic_min_slope_cells(job)
+    routing, min_slope, flagged = dynamic_routing(job)
     source = RasterSource(surface, mannings_n=job.mannings_n, rain_m_s=options.rain_m_s)
     lock = threading.Lock()
-    wft_max = {"mm": float("-inf")}
+    wft_max = {"mm": float("-inf"), "ponded": 0}
     tags = _tags(job)
     log.info("dynamic: %s, tiles of %d cells", f"{options.duration_s} s from dry" if options.duration_s
              else "to steady state", options.tile_size)
     with contextlib.ExitStack() as stack:
+        stack.callback(routing.close)
         stack.enter_context(rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB))
         writer = stack.enter_context(WindowWriter(job.out_path, surface.grid, job.band_names, nodata=job.nodata,
                                                   tile_size=options.tile_size, units=BAND_UNITS, tags=tags))
@@ -85,13 +91,16 @@ def _solve_tiled(job: WftJob) -> dict:
         def write_tile(t: Tile, fields: dict):
             domain = fields["domain"]
             txd = job.texture_depth_mm(t.window, domain)
-            bands = _wft_bands(job, fields["depth_m"], fields["velocity_x_m_s"], fields["velocity_y_m_s"], txd, domain)
+            pond = routing.read(t, ["ponded_depth_m"])["ponded_depth_m"]
+            bands = _wft_bands(job, fields["depth_m"], fields["velocity_x_m_s"], fields["velocity_y_m_s"], txd, domain,
+                               pond)
             writer.write(t.window, bands)
             if depth_writer is not None:
                 depth_writer.write(t.window, {"water_depth_m": fields["depth_m"]})
             if domain.any():
                 with lock:
                     wft_max["mm"] = max(wft_max["mm"], float(np.nanmax(bands["wft_mm"])))
+                    wft_max["ponded"] += int(np.count_nonzero(bands["ponded"] == 1))
 
         res = run_local_inertial_tiled(source, dx_m=surface.dx_m, tile_size=options.tile_size,
                                        workers=options.workers, duration_s=options.duration_s,
@@ -100,7 +109,7 @@ def _solve_tiled(job: WftJob) -> dict:
                                        progress=solver_progress("dynamic (tiled)", job))
     return dynamic_report(res, job, cells=res.cells, min_slope=min_slope, flagged=flagged, wft_max_mm=wft_max["mm"],
                           tile_size=options.tile_size, tiles=res.tiles, halo=res.halo,
-                          steps_per_exchange=res.steps_per_exchange)
+                          steps_per_exchange=res.steps_per_exchange, ponded_cells=wft_max["ponded"])
 
 
 def solver_progress(label: str, job: WftJob) -> SolverProgress:
@@ -114,13 +123,17 @@ def _tags(job: WftJob) -> dict[str, str]:
     return {"solver": "dynamic", "intensity_mm_h": repr(job.options.intensity_mm_h)}
 
 
-def _wft_bands(job: WftJob, depth_m, velocity_x_m_s, velocity_y_m_s, txd_mm, domain) -> dict[str, np.ndarray]:
-    """The bands of WFT.tif from the final depth (m) and velocity (m/s) of a window and
-    its texture depth (mm); NaN outside *domain*."""
-    bands = {"wft_mm": film_mm(depth_m, txd_mm, domain)}
+def _wft_bands(job: WftJob, depth_m, velocity_x_m_s, velocity_y_m_s, txd_mm, domain,
+               ponded_depth_m) -> dict[str, np.ndarray]:
+    """The bands of WFT.tif from the final depth (m) and velocity (m/s) of a window, its
+    texture depth (mm) and the routing's ponded depth (m; pond cap ``ponded_min_mm``);
+    NaN outside *domain*."""
+    cap_mm = job.options.ponded_min_mm
+    bands = {"wft_mm": film_mm(depth_m, txd_mm, domain, ponded_depth_m=ponded_depth_m, ponded_min_mm=cap_mm)}
     if job.options.velocity:
         bands["velocity_x_m_s"] = np.where(domain, velocity_x_m_s, np.nan)
         bands["velocity_y_m_s"] = np.where(domain, velocity_y_m_s, np.nan)
+    bands.update(ponded_bands(ponded_depth_m, domain, cap_mm))
     return bands
 
 
@@ -149,6 +162,7 @@ def dynamic_report(res: LocalInertialResult, job: WftJob, *, cells: int, min_slo
         "tile_size": tile_size,
         "tiles": tiles,
         "workers": job.options.workers,
+        "ponded_min_mm": job.options.ponded_min_mm,
         "max_simulated_s": job.options.max_simulated_s if job.options.duration_s is None else None,
         "steady_tol": job.options.steady_tol if job.options.duration_s is None else None,
     }

@@ -377,9 +377,11 @@ def solve_hybrid(job: WftJob, *, inflow: bool = True, inset_cells: int = INFLOW_
             report["routing"] = None
         bands = {name: read_window(kin_wft, band=i) for i, name in enumerate(names, start=1)}
         depth = read_window(kin_depth)
-        routed = read_window_bands(routing_path, ["min_slope_flag", "sca_m", "flow_dir_rad"], what="--routing")
+        routed = read_window_bands(routing_path, ["min_slope_flag", "sca_m", "flow_dir_rad", "ponded_depth_m"],
+                                   what="--routing")
         flag = routed["min_slope_flag"] == 1
-        sca, fdir = (np.where(np.isnan(routed[n]), 0.0, routed[n]) for n in ("sca_m", "flow_dir_rad"))
+        sca, fdir, pond = (np.where(np.isnan(routed[n]), 0.0, routed[n]) for n in ("sca_m", "flow_dir_rad",
+                                                                                  "ponded_depth_m"))
     z, domain = surface.read()
     domain &= np.isfinite(bands["wft_mm"])
     hot = domain & ((bands["wft_mm"] > hybrid_wft_mm) | flag)
@@ -427,7 +429,8 @@ def solve_hybrid(job: WftJob, *, inflow: bool = True, inset_cells: int = INFLOW_
                                  progress=SolverProgress(label, duration_s=None,
                                                          max_simulated_s=options.max_simulated_s,
                                                          steady_tol=options.steady_tol))
-        wft_w = film_mm(res.depth_m, job.texture_depth_mm(window, wdom), wdom)
+        wft_w = film_mm(res.depth_m, job.texture_depth_mm(window, wdom), wdom, ponded_depth_m=pond[win.slices],
+                        ponded_min_mm=options.ponded_min_mm)
         inner = win.interior_slices
         idom = wdom[inner]
         sl_r = slice(win.ir0, win.ir1)

@@ -42,8 +42,17 @@ DEFAULT_HYBRID_PAD_M = 3.0
 #: split (docs/wft.md). 40 000 cells = 50 m × 50 m at 0.25 m, about a minute of
 #: stepping on one core (docs/wft_dynamic.md).
 DEFAULT_HYBRID_MAX_WINDOW_CELLS = 40_000
+#: Ponded depth (mm) from which a filled depression is a pond: flagged (band ``ponded``)
+#: and counted in the film up to this depth only (docs/wft.md "Ponds"): about the tread
+#: depth of a new passenger tire (10/32 in = 7.9 mm) plus the texture, and the top of the
+#: water depths Gallaway et al. (1979, FHWA-RD-79-31) tested; deeper water is not a film.
+DEFAULT_PONDED_MIN_MM = 10.0
+#: Bands that follow ``wft_mm`` (and the velocity) in WFT.tif: the routing's ponded depth
+#: (mm) and the pond flag (1 where it exceeds ``ponded_min_mm``, else 0).
+PONDED_BANDS = ("ponded_depth_mm", "ponded")
 #: Units of the bands the solvers write.
-BAND_UNITS = {"wft_mm": "mm", "velocity_x_m_s": "m/s", "velocity_y_m_s": "m/s", "water_depth_m": "m"}
+BAND_UNITS = {"wft_mm": "mm", "velocity_x_m_s": "m/s", "velocity_y_m_s": "m/s", "water_depth_m": "m",
+              "ponded_depth_mm": "mm"}
 
 
 @dataclass
@@ -57,7 +66,9 @@ class WftOptions:
     ``regime`` ``"manning"`` or ``"laminar"``; ``hybrid_wft_mm`` (mm),
     ``hybrid_pad_m`` (m) and ``hybrid_max_window_cells`` for ``solver="hybrid"``;
     ``max_simulated_s`` (s) and ``steady_tol`` (relative) bound a dynamic or hybrid
-    run to steady state (``kernels.shallow_water.RunLedger``).
+    run to steady state (``kernels.shallow_water.RunLedger``); ``ponded_min_mm`` (mm)
+    the depth from which a filled depression is a pond (flagged, and counted in the
+    film up to that depth only).
     """
 
     intensity_mm_h: float
@@ -75,6 +86,7 @@ class WftOptions:
     hybrid_max_window_cells: int = DEFAULT_HYBRID_MAX_WINDOW_CELLS
     max_simulated_s: float = DEFAULT_MAX_SIMULATED_S
     steady_tol: float = DEFAULT_STEADY_TOL
+    ponded_min_mm: float = DEFAULT_PONDED_MIN_MM
 
     @property
     def rain_m_s(self) -> float:
@@ -83,8 +95,9 @@ class WftOptions:
 
     @property
     def band_names(self) -> list[str]:
-        """Bands of WFT.tif: ``wft_mm``, plus the velocity with ``velocity``."""
-        return ["wft_mm"] + (["velocity_x_m_s", "velocity_y_m_s"] if self.velocity else [])
+        """Bands of WFT.tif: ``wft_mm``, the velocity with ``velocity``, then ``ponded_depth_mm`` and ``ponded``."""
+        return (["wft_mm"] + (["velocity_x_m_s", "velocity_y_m_s"] if self.velocity else [])
+                + list(PONDED_BANDS))
 
 
 def validate_options(options: WftOptions) -> None:
@@ -105,6 +118,10 @@ def validate_options(options: WftOptions) -> None:
     if not (math.isfinite(options.max_simulated_s) and options.max_simulated_s > 0):
         raise InvalidArgumentError(f"--max-simulated-s must be > 0 s, got {options.max_simulated_s!r}; it caps the "
                                    f"simulated time of a run to steady state (default {DEFAULT_MAX_SIMULATED_S:g})")
+    if not (math.isfinite(options.ponded_min_mm) and options.ponded_min_mm >= 0):
+        raise InvalidArgumentError(f"--ponded-min-mm must be >= 0 mm, got {options.ponded_min_mm!r}; it is the "
+                                   f"depth of a filled depression from which it is a pond (default "
+                                   f"{DEFAULT_PONDED_MIN_MM:g})")
     if not (math.isfinite(options.steady_tol) and 0 < options.steady_tol < 1):
         raise InvalidArgumentError(f"--steady-tol must be > 0 and < 1, got {options.steady_tol!r}; it is the "
                                    f"relative |outflow - rain| / rain of steady state (default {DEFAULT_STEADY_TOL:g})")
@@ -205,11 +222,29 @@ class WftJob:
 
 
 
-def film_mm(depth_m: np.ndarray, txd_mm, domain: np.ndarray) -> np.ndarray:
+def film_mm(depth_m: np.ndarray, txd_mm, domain: np.ndarray, *, ponded_depth_m=None,
+            ponded_min_mm: float | None = None) -> np.ndarray:
     """WFT (mm) of a water depth above the bed *depth_m* (m): the film above the texture
     depth *txd_mm* (mm, :meth:`WftJob.texture_depth_mm`), ``max(0, 1000·h − TXD)``
-    (``kernels.sheetflow.film_thickness_mm``); NaN outside *domain*."""
+    (``kernels.sheetflow.film_thickness_mm``); NaN outside *domain*.
+
+    With the routing's *ponded_depth_m* d_p (m) and *ponded_min_mm* d_c, the part of a
+    pond deeper than d_c is left out: ``max(0, 1000·(h − max(0, d_p − d_c)) − TXD)``,
+    the kinematic rule ``h_film + min(d_p, d_c)`` written for a depth above the bed
+    (docs/wft.md "Ponds")."""
+    if ponded_depth_m is not None and ponded_min_mm is not None:
+        excess = np.maximum(0.0, np.nan_to_num(ponded_depth_m) - ponded_min_mm / 1000.0)
+        depth_m = np.where(excess > 0, np.maximum(0.0, depth_m - excess), depth_m)
     return np.where(domain, sheetflow.film_thickness_mm(depth_m, 0.0, txd_mm), np.nan)
+
+
+def ponded_bands(ponded_depth_m: np.ndarray, domain: np.ndarray, ponded_min_mm: float) -> dict[str, np.ndarray]:
+    """The bands ``ponded_depth_mm`` (1000·d_p, mm) and ``ponded`` (1 where 1000·d_p >
+    *ponded_min_mm*, else 0) from the routing's ponded depth (m); NaN outside *domain*."""
+    depth_mm = np.where(domain, 1000.0 * np.nan_to_num(ponded_depth_m), np.nan)
+    with np.errstate(invalid="ignore"):
+        flag = np.where(domain, (depth_mm > ponded_min_mm).astype(np.float64), np.nan)
+    return {"ponded_depth_mm": depth_mm, "ponded": flag}
 
 
 def prepare_job(surface_path, out_path, options: WftOptions, *, mask_path=None, routing_path=None, depth_out=None,

@@ -332,18 +332,17 @@ def route_job(job: WftJob) -> tuple[Routing, float]:
                            scratch_dir=job.scratch_dir), min_slope
 
 
-def kinematic_min_slope_cells(job: WftJob) -> tuple[float, int]:
-    """(min_slope, cells a kinematic solve would bound there), for a dynamic run's report:
-    from the job's routing when there is one (no second routing pass), else routed tile by tile."""
+def dynamic_routing(job: WftJob) -> tuple[Routing, float, int]:
+    """(routing, min_slope, cells a kinematic solve would bound there) for a dynamic run:
+    the routing gives the ponded depth of the pond bands and the report's min-slope
+    count; the job's routing when there is one (no second routing pass) and its bound
+    is the one asked for, else routed tile by tile. The caller closes the routing."""
     options = job.options
     min_slope = job_min_slope(job)
     if job.routing_path is not None:
         routing = load_routing(job.routing_path, surface=job.surface)
         if options.min_slope is None or abs(routing.min_slope - min_slope) < 1e-12:
-            return routing.min_slope, int(routing.min_slope_cells)
+            return routing, routing.min_slope, int(routing.min_slope_cells)
     routing = compute_routing(job.surface, tile_size=options.tile_size, workers=options.workers, min_slope=min_slope,
                               scratch_dir=job.scratch_dir)
-    try:
-        return min_slope, int(routing.min_slope_cells)
-    finally:
-        routing.close()
+    return routing, min_slope, int(routing.min_slope_cells)

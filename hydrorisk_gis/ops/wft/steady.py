@@ -2,7 +2,8 @@
 
 ``kinematic`` (DESIGN §4.1): unit discharge q = i·a from the routing's specific
 contributing area, Manning (or laminar) depth over the filled surface
-(``kernels.sheetflow``), WFT = max(0, 1000·(h + d_p) − TXD). ``gallaway``, ``rrl``,
+(``kernels.sheetflow``), WFT = max(0, 1000·(h + min(d_p, d_c)) − TXD) with the pond
+cap d_c = ``ponded_min_mm`` (docs/wft.md "Ponds"; bands ``ponded_depth_mm``, ``ponded``). ``gallaway``, ``rrl``,
 ``pavdrn`` (DESIGN §4.3): the empirical formulas of ``kernels.empirical`` on the
 routing's flow-path length and mean slope, plus the ponded depth. Tile by tile;
 the report's volumes are the steady rates over ``--duration-s`` (default 3600 s).
@@ -20,7 +21,7 @@ from hydrorisk_gis.kernels import sheetflow
 from hydrorisk_gis.kernels.empirical import empirical_wft
 from hydrorisk_gis.kernels.sums import ExactSum
 from hydrorisk_gis.ops.tiling import Tile, TileGrid, map_tiles
-from hydrorisk_gis.ops.wft.options import BAND_UNITS, GDAL_CACHE_MB, REFERENCE_DURATION_S, WftJob
+from hydrorisk_gis.ops.wft.options import BAND_UNITS, GDAL_CACHE_MB, REFERENCE_DURATION_S, WftJob, ponded_bands
 from hydrorisk_gis.ops.wft.routing import Routing, route_job
 
 EMPIRICAL_SOLVERS = ("gallaway", "rrl", "pavdrn")
@@ -43,7 +44,8 @@ def _steady_pass(job: WftJob, routing: Routing, *, min_slope: float) -> dict:
     cell_area = dx * dx
     i_m_s = options.rain_m_s
     lock = threading.Lock()
-    sums = {"cells": 0, "water_m": ExactSum(), "flag": 0, "wft_max": 0.0}  # exact: not following the tiles
+    sums = {"cells": 0, "water_m": ExactSum(), "flag": 0, "wft_max": 0.0, "ponded": 0}  # exact: not following tiles
+    cap_mm = options.ponded_min_mm
 
     empirical = options.solver in EMPIRICAL_SOLVERS
     needed = ["ponded_depth_m", "sca_m", "slope", "flow_dir_rad", "min_slope_flag"]
@@ -60,7 +62,7 @@ def _steady_pass(job: WftJob, routing: Routing, *, min_slope: float) -> dict:
         res = sheetflow.sheet_flow(b["sca_m"], b["slope"], b["ponded_depth_m"], b["flow_dir_rad"],
                                    intensity_mm_h=options.intensity_mm_h, mannings_n=n, txd_mm=txd,
                                    min_slope=min_slope, regime=options.regime,
-                                   velocity=options.velocity or empirical)
+                                   velocity=options.velocity or empirical, ponded_cap_mm=cap_mm)
         wft = res["wft_mm"]
         water = res["water_depth_m"]
         if empirical:
@@ -71,7 +73,7 @@ def _steady_pass(job: WftJob, routing: Routing, *, min_slope: float) -> dict:
                                  txd_mm=np.broadcast_to(txd, domain.shape) if np.ndim(txd) else txd,
                                  mannings_n=n if options.solver == "pavdrn" else None)
             film = np.asarray(film, dtype=np.float64)
-            wft = film + 1000.0 * b["ponded_depth_m"]
+            wft = film + 1000.0 * sheetflow.capped_ponded_depth_m(b["ponded_depth_m"], cap_mm)
             txd_arr = np.broadcast_to(np.asarray(txd, dtype=np.float64), domain.shape)
             water = b["ponded_depth_m"] + np.where(film > 0, (film + txd_arr) / 1000.0, 0.0)
             q = i_m_s * b["sca_m"]
@@ -85,6 +87,7 @@ def _steady_pass(job: WftJob, routing: Routing, *, min_slope: float) -> dict:
         if options.velocity:
             bands["velocity_x_m_s"] = np.where(domain, res["velocity_x_m_s"], np.nan)
             bands["velocity_y_m_s"] = np.where(domain, res["velocity_y_m_s"], np.nan)
+        bands.update(ponded_bands(b["ponded_depth_m"], domain, cap_mm))
         writer.write(t.window, bands)
         if depth_writer is not None:
             depth_writer.write(t.window, {"water_depth_m": water})
@@ -94,6 +97,7 @@ def _steady_pass(job: WftJob, routing: Routing, *, min_slope: float) -> dict:
             # the routing's flag (its slope is stored already bounded) or a larger --min-slope
             flagged = (b["min_slope_flag"] == 1) | res["min_slope_flag"]
             sums["flag"] += int(np.count_nonzero(flagged & domain))
+            sums["ponded"] += int(np.count_nonzero(bands["ponded"] == 1))
             if domain.any():
                 sums["wft_max"] = max(sums["wft_max"], float(np.nanmax(wft)))
         return None
@@ -135,4 +139,6 @@ def _steady_pass(job: WftJob, routing: Routing, *, min_slope: float) -> dict:
         "routing": str(routing.path) if routing.path is not None else None,
         "routing_wall_s": routing.wall_s,
         "sink_area_m2": routing.sink_area_m2,
+        "ponded_min_mm": cap_mm,
+        "ponded_cells": sums["ponded"],
     }
