@@ -104,8 +104,9 @@ def demo_work(tmp_path_factory) -> Path:
                                                               "__pycache__", "*.egg-info", ".hypothesis"))
     (dest / "short.yaml").write_text("demo: {length_m: 50}\n")
     env = {**os.environ, "SOURCE_DATE_EPOCH": DEMO_EPOCH}
-    proc = subprocess.run([sys.executable, "-m", "snakemake", "--cores", "2", "--configfile", "config/demo.yaml",
-                           "short.yaml", "results/demo/work/risk.tif", "results/demo/work/mannings_n.tif"],
+    proc = subprocess.run([sys.executable, "-m", "snakemake", "results/demo/work/risk.tif",
+                           "results/demo/work/mannings_n.tif", "--cores", "2", "--configfile", "config/demo.yaml",
+                           "short.yaml"],
                           cwd=dest, capture_output=True, text=True, timeout=3600, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return dest / "results" / "demo" / "work"

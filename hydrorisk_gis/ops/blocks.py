@@ -17,7 +17,7 @@ instead of each hand-writing a row-block loop:
    ``dask.distributed`` ``LocalCluster`` or on a remote scheduler's worker.
 4. :class:`TileRunner` computes the tasks with the chosen scheduler (``threads``,
    ``local-cluster`` or ``tcp://host:port``, :func:`parse_scheduler`) and hands the
-   results back in row-major order, a bounded number of tasks ahead, so the stage
+   results back in row-major order, at most ``2 × workers`` tasks ahead, so the stage
    writes full-width row blocks in the same order whatever ran them: the GeoTIFF
    bytes are the same for every scheduler and every ``tile_cols``.
 
@@ -29,7 +29,7 @@ outputs must be written in one file in a fixed order (a tiled-GeoTIFF store writ
 from the workers would put the strips in completion order, so the bytes would follow
 the scheduler). A task over a window is what ``map_blocks`` would call per chunk; the
 runner keeps the memory of the client at one row block of output and
-``2 × workers`` tiles in flight. :func:`tile_dask_array` gives the same tasks as a
+``2 × workers`` tiles in flight (one with one worker). :func:`tile_dask_array` gives the same tasks as a
 chunked ``dask.array`` for callers that want one (the numpy == dask tests).
 """
 
@@ -243,8 +243,9 @@ class TileRunner:
         return self.scheduler.workers
 
     def ordered(self, func: Callable, items: list) -> Iterator:
-        """``func(item)`` for each item, in order, at most ``4 × slots`` tasks ahead."""
-        ahead = 4 * self.slots
+        """``func(item)`` for each item, in order: one at a time on one slot, else at most
+        ``2 × slots`` tasks ahead (the memory of the row-block loops this replaced)."""
+        ahead = 1 if self.slots == 1 else 2 * self.slots
         if self.client is None:
             import dask
 
