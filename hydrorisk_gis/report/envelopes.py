@@ -136,7 +136,8 @@ def figure_pe_pm(worst: dict | None, path: Path, *, vehicles=None, units: Report
     """Seed Fig. 5: PE ellipses per WFT class, the required point and its PM, at the worst cells.
 
     Returns the path and ``{"cells": [{"rank", "vehicle_class", "envelopes": [...]}]}``
-    (the envelopes of :func:`envelope_margins`).  WFT in the legend in *units*.
+    (the envelopes of :func:`envelope_margins`, each with its legend ``label``).  WFT in
+    the legend in *units*.
     """
     from matplotlib import colormaps
 
@@ -167,6 +168,7 @@ def figure_pe_pm(worst: dict | None, path: Path, *, vehicles=None, units: Report
             wft_text = f"{float(units.depth(wft)):.3f} in" if units.us else f"{wft:.1f} mm"
             label = (f"{env.get('rain_class', '?')}: WFT {wft_text}, "
                      f"PM {env['pm_g']:.2f} g, H_P {env['h_p']:.2f}")
+            env["label"] = label
             ax.plot(a * np.cos(t), b * np.sin(t), color=colour, lw=2, label=label)
             if a > 0 and b > 0:
                 px, py = closest_point_on_ellipse(x, y, a, b)

@@ -126,7 +126,8 @@ def figure_wft_flow(wft_path: Path, class_info: dict, path: Path, *, routing_pat
     Returns
     -------
     path, data
-        *data*: ``{"deepest_mm", "peak_cell", "panels": [Panel]}``.
+        *data*: ``{"deepest_mm", "peak_cell", "panels": [Panel], "colorbar_label", "breaks"
+        (the WFT classes in the units drawn), "suptitle", "titles"}``.
     """
     from matplotlib.colors import BoundaryNorm, ListedColormap
 
@@ -191,8 +192,11 @@ def figure_wft_flow(wft_path: Path, class_info: dict, path: Path, *, routing_pat
         rep_text = f" ({float(rep):g} mm/h)"
     fig.suptitle(f"WFT for rain class '{name}'" + rep_text
                  + (f"; arrows: {source}, direction only" if source else "; no flow vectors available"))
-    fig.colorbar(image, ax=axes, label=f"WFT ({units.depth_unit})", extend="max", shrink=0.8)
-    return save_png(fig, path), {"deepest_mm": deepest_mm, "peak_cell": peak, "panels": panels}
+    label = f"WFT ({units.depth_unit})"
+    fig.colorbar(image, ax=axes, label=label, extend="max", shrink=0.8)
+    return save_png(fig, path), {"deepest_mm": deepest_mm, "peak_cell": peak, "panels": panels,
+                                 "colorbar_label": label, "breaks": breaks, "suptitle": fig.get_suptitle(),
+                                 "titles": [ax.get_title() for ax in axes]}
 
 
 def _draw_arrows(ax, panel: Panel, grid, aspect, arrows_per_axis: int) -> None:
@@ -244,7 +248,7 @@ def figure_risk_map(risk_path: Path, hotspots, path: Path, *, units: ReportUnits
     Returns
     -------
     path, data
-        *data*: ``{"panels": [Panel]}``.
+        *data*: ``{"panels": [Panel], "titles": [panel titles]}``.
     """
     from matplotlib.collections import LineCollection
     from matplotlib.colors import BoundaryNorm, ListedColormap
@@ -321,4 +325,4 @@ def figure_risk_map(risk_path: Path, hotspots, path: Path, *, units: ReportUnits
     cbar = fig.colorbar(image, ax=axes, label=ramp.quantity, spacing="uniform", shrink=0.9)
     cbar.set_ticks(ramp.breaks)
     cbar.set_ticklabels([f"{b:g}" for b in ramp.breaks])
-    return save_png(fig, path), {"panels": panels}
+    return save_png(fig, path), {"panels": panels, "titles": [ax.get_title() for ax in axes]}

@@ -1,6 +1,9 @@
-# Report stage: the figures that explain a result, shown by `snakemake --report report.html`
+# Report stage: the figures that explain a result, the ranked hotspots, the parameters the
+# run used and the interactive map (map.html), shown by `snakemake --report report.html`
 # with the captions in workflow/report/*.rst. A thin call of `hydrorisk figures`
-# (hydrorisk_gis/commands/figures.py; docs/outputs.md).
+# (hydrorisk_gis/commands/figures.py -> hydrorisk_gis/report/; docs/outputs.md). Every
+# parameter comes from the run's own outputs (fleet.json, potential.tif, risk.tif/.json,
+# rain_classes.json, risk.gpkg's run_metadata: package.units among them).
 
 
 rule figures:
@@ -10,6 +13,7 @@ rule figures:
         rain=f"{OUT}/work/rain_classes.json",
         fleet=f"{OUT}/work/fleet.json",
         worst=f"{OUT}/work/worst_cells.json",
+        summary=f"{OUT}/work/risk.json",
         potential=f"{OUT}/work/potential.tif",
         rain_grid=f"{OUT}/work/rain_classes.tif",
         wft=expand(escaped(OUT) + "/work/wft/wft_{k}.tif", k=[c["name"] for c in config["rain"]["classes"]]),
@@ -56,9 +60,23 @@ rule figures:
             category="Risk",
             labels={"figure": "hotspot table (CSV)"},
         ),
+        parameters=report(
+            f"{OUT}/report/run_parameters.csv",
+            caption="../report/run_parameters.rst",
+            category="Run",
+            labels={"figure": "parameters the run used"},
+        ),
+        html_map=report(
+            f"{OUT}/report/map.html",
+            caption="../report/map.rst",
+            category="Risk",
+            labels={"figure": "interactive map"},
+        ),
     params:
         work=lambda wc: f"{out_dir(wc)}/work",
         outdir=lambda wc: f"{out_dir(wc)}/report",
+        max_cells=config.get("report", {}).get("map_max_cells", 1048576),
+        max_segments=config.get("report", {}).get("map_max_segments", 20000),
     threads: 1
     resources:
         mem_mb=MEM_MB["figures"],
@@ -70,4 +88,5 @@ rule figures:
         f"{OUT}/benchmarks/figures.tsv"
     shell:
         "hydrorisk figures --work {params.work} --gpkg {input.gpkg} --worst-cells {input.worst} "
-        "-o {params.outdir} 2> {log}"
+        "--map-max-cells {params.max_cells} --map-max-segments {params.max_segments} "
+        "--region {wildcards.region} -o {params.outdir} 2> {log}"
