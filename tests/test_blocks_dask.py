@@ -233,6 +233,9 @@ def test_parse_scheduler():
     for bad in ("thread", "tcp://", "local_cluster"):
         with pytest.raises(InvalidArgumentError, match="scheduler"):
             parse_scheduler(bad)
+    for bad in ("lots", "-1GB", "0"):
+        with pytest.raises(InvalidArgumentError, match="memory-limit"):
+            parse_scheduler("local-cluster", memory_limit=bad)
 
 
 def test_progress_is_logged_while_a_tile_runs(caplog):

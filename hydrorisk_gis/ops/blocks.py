@@ -143,7 +143,16 @@ def parse_scheduler(text: str | None, *, workers: int = 1, memory_limit: str | N
     text = (text or "threads").strip()
     if int(workers) != workers or workers < 1:
         raise InvalidArgumentError(f"--workers must be an integer >= 1, got {workers!r}")
-    memory_limit = "auto" if memory_limit in (None, "") else str(memory_limit)
+    memory_limit = "auto" if memory_limit in (None, "") else str(memory_limit).strip()
+    if memory_limit != "auto":
+        from dask.utils import parse_bytes
+
+        try:
+            if parse_bytes(memory_limit) <= 0:
+                raise ValueError(memory_limit)
+        except (ValueError, TypeError):
+            raise InvalidArgumentError(f"--memory-limit '{memory_limit}' is not a size; give e.g. 2GB or 512MiB, or "
+                                       "auto (dask.memory_limit in the config)") from None
     if text in SCHEDULERS:
         return Scheduler(text, int(workers), memory_limit)
     if "://" in text and text.split("://", 1)[1]:
