@@ -715,6 +715,35 @@ properties:
           The mileposts are in the network's own unit either way
           (network.attribute_map.begin_station_units, with begin_station mapped).
 
+  report:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: >-
+      Options of `hydrorisk figures` (the report: figures, hotspot table, run parameters and
+      the interactive map.html). Every parameter the figures are drawn with (alpha, beta,
+      scenarios, rain classes, units) comes from the run's own outputs, not from here.
+    properties:
+      map_max_cells:
+        type: integer
+        minimum: 1024
+        maximum: 1000000000
+        default: 1048576
+        description: >-
+          Largest number of grid cells a whole-grid map panel (WFT, risk map) is drawn from;
+          a larger grid is pooled into blocks (the block maximum of WFT and H_R, the block's
+          centre cell for flow arrows), said in the panel title, so the report's memory stays
+          bounded whatever the grid. The zoom panels are always at full resolution.
+      map_max_segments:
+        type: integer
+        minimum: 1
+        maximum: 10000000
+        default: 20000
+        description: >-
+          Most road sections shown in report/map.html: when the network has more, the
+          best-ranked ones (rank 1 = highest risk) are kept and the map title says how many
+          of how many (a browser slows past a few tens of thousands of lines).
+
   calibration:
     type: object
     default: {}
