@@ -120,3 +120,24 @@ def test_ponded_area_per_segment_counts_the_pond_cells(utm_crs):
     assert out.loc[out.segment_id == 3, "ponded_area_m2"].item() == 0.0  # no cells at all
     without = segment_statistics(segments, segment_id_grid=seg, hr=hr, cell_area_m2=DX * DX, rank_by="hr_cell_p95")
     assert "ponded_area_m2" not in without.columns
+
+
+@pytest.mark.parametrize("model", ["gallaway", "pavdrn", "nasa"])
+def test_a_capped_pond_is_a_film_with_a_finite_hydroplaning_speed(model):
+    from hydrorisk_gis.kernels.tires import hydroplaning_speed
+
+    pond_film_mm = 1000 * 0.0002 + 10.0 - TXD_MM  # 0.2 mm of sheet flow over a capped pond
+    assert pond_film_mm > 0.5  # above the wet-grip threshold (DESIGN §5): the film mechanism
+    kw = dict(model=model, tire_pressure_kpa=207.0, tread_depth_mm=4.8, txd_mm=TXD_MM)
+    capped = float(hydroplaning_speed(pond_film_mm, **kw))
+    assert np.isfinite(capped) and 0 < capped < 150
+    # uncapped, a 2.5 m sink pushed the depth-dependent regressions 22 % lower still (docs/wft.md)
+    deep = float(hydroplaning_speed(pond_film_mm + 2490.0, **kw))
+    assert deep <= capped
+    if model != "nasa":  # both scale with Gallaway's A (DESIGN §5), WD and TXD in inches
+
+        def a_factor(wd_mm):
+            wd, txd = wd_mm / 25.4, TXD_MM / 25.4
+            return max(10.409 / wd ** 0.06 + 3.507, (28.952 / wd ** 0.06 - 7.817) * txd ** 0.14)
+
+        assert deep / capped == pytest.approx(a_factor(pond_film_mm + 2490.0) / a_factor(pond_film_mm), rel=1e-9)
