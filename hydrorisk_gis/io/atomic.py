@@ -16,7 +16,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from hydrorisk_gis.errors import DataFileError
+from hydrorisk_gis.errors import DataFileError, HydroriskError
 
 
 #: errno values of a write that failed for lack of space: ENOSPC, EDQUOT, EFBIG (a file-size limit).
@@ -35,6 +35,27 @@ def disk_full_message(exc: OSError, path: str | os.PathLike | None = None, *, ce
            else "most often a full disk, a quota or a file-size limit")
     return (f"cannot write{where}: {exc.strerror or exc} ({why}); nothing was left half-written; free "
             f"space{folder} or give an output folder on another disk, and run again")
+
+
+#: Free space (bytes) below which a failed write is put down to a full disk.
+LOW_SPACE_BYTES = 16 << 20
+
+
+def _out_of_space(folder: Path) -> bool:
+    """True when *folder*'s file system has less than :data:`LOW_SPACE_BYTES` free, or a
+    file-size limit (``RLIMIT_FSIZE``, ``ulimit -f``) is set for this process."""
+    try:
+        stat = os.statvfs(folder)
+        if stat.f_bavail * stat.f_frsize < LOW_SPACE_BYTES:
+            return True
+    except OSError:
+        pass
+    try:
+        import resource
+
+        return resource.getrlimit(resource.RLIMIT_FSIZE)[0] != resource.RLIM_INFINITY
+    except (ImportError, ValueError, OSError):  # not POSIX
+        return False
 
 
 def ensure_writable_dir(folder: str | os.PathLike, *, what: str = "output folder") -> Path:
@@ -101,6 +122,17 @@ def atomic_output(path: str | os.PathLike, *, suffix: str | None = None):
             raise DataFileError(disk_full_message(exc, path)) from None
         if exc.errno is None and "write failed" in str(exc).lower():  # GDAL's (rasterio's) write error
             raise DataFileError(disk_full_message(OSError(None, f"GDAL's write failed ({exc})"), path,
+                                                  certain=False)) from None
+        raise
+    except HydroriskError:
+        raise
+    except Exception as exc:
+        # a writer (GDAL through pyogrio, SQLite) that hit a full disk or a file-size
+        # limit reports it in its own words ("no such table", "disk I/O error"): when
+        # the folder has no space left or a file-size limit is set, say so
+        if _out_of_space(path.parent):
+            first = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+            raise DataFileError(disk_full_message(OSError(None, f"the write failed ({first})"), path,
                                                   certain=False)) from None
         raise
     finally:

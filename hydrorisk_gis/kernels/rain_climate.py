@@ -390,6 +390,11 @@ def fit_rain_climate(table_mm_h, rate_per_yr, *, duration_h: float, wet_hours, a
             f"wet hours per year ({float(np.min(wet[bad])):g} at {first_bad(bad)}) must exceed the hours of the most "
             f"frequent tabulated event (rate {lam[0]:g}/yr x {duration_h:g} h = {h1:g} h); raise rain.wet_hours_per_year"
         )
+    bad = valid & ~(wet <= HOURS_PER_YEAR)  # more would leave P(dry) < 0
+    if np.any(bad):
+        raise ConfigError(
+            f"wet hours per year ({float(np.max(wet[bad])):g} at {first_bad(bad)}) exceed the {HOURS_PER_YEAR:g} "
+            "hours of a year; give the hours with measurable rain (rain.wet_hours_per_year / --wet-hours)")
     bad = valid & ~(rain > 0)
     if np.any(bad):
         raise ConfigError(f"annual rainfall must be > 0 mm/yr, got {float(np.min(rain[bad])):g} at {first_bad(bad)}; "
