@@ -13,6 +13,8 @@ import rasterio
 from rasterio.transform import from_origin
 from shapely.geometry import LineString
 
+from hydrorisk_gis.io import contracts
+from hydrorisk_gis.io.contracts import check_file
 from hydrorisk_gis.kernels.sheetflow import film_thickness_mm
 from hydrorisk_gis.ops import wft as ops
 from hydrorisk_gis.ops.aggregate import segment_statistics
@@ -66,6 +68,7 @@ def test_a_deep_pit_is_flagged_and_not_read_as_a_film(tmp_path, utm_crs):
         bands[name] = _bands(out)
     b, u = bands["capped"], bands["uncapped"]
     assert list(b) == ["wft_mm", "ponded_depth_mm", "ponded"]
+    check_file(tmp_path / "capped.tif", contracts.WFT)  # the stage file's contract (io.contracts)
     # the pit fills to its spill level: the lowest cell on its rim, column 30 (hand-worked)
     cols = np.arange(z.shape[1])
     expected_pit_mm = 1000.0 * ((10.0 - GRADE * DX * 30) - (10.0 - GRADE * DX * cols[20:30] - 2.5))

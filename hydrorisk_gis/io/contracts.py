@@ -190,7 +190,9 @@ ROUTING = StageFile("work/routing.tif", "route", (
 WFT = StageFile("work/wft/wft_<k>.tif", "wft", (
     Band("wft_mm", "mm", "water film above the texture"),
     Band("velocity_x_m_s", "m/s"), Band("velocity_y_m_s", "m/s"),
-), "float32", -9999.0, optional=("velocity_x_m_s", "velocity_y_m_s"))
+    Band("ponded_depth_mm", "mm", "depth of the filled depression (routing)"),
+    Band("ponded", "1", "1 = pond: deeper than wft.ponded_min_mm"),
+), "float32", -9999.0, optional=("velocity_x_m_s", "velocity_y_m_s", "ponded_depth_mm", "ponded"))
 DEPTH = StageFile("work/wft/depth_<k>.tif", "wft", (Band("water_depth_m", "m"),), "float32", -9999.0)
 
 RAIN_CLASSES = StageFile("work/rain_classes.tif", "rain-classes", (
