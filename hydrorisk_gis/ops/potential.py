@@ -553,6 +553,16 @@ def potential_tile(inputs: PotentialInputs, grid: GridSpec, n_bands: int, tile) 
     return stack.reshape(n_bands, tile.nr, tile.nc), int(idx.size), int(cells["footprint_fallback"])
 
 
+def _absolute_paths(inputs: PotentialInputs) -> PotentialInputs:
+    """A copy of *inputs* with every raster path made absolute."""
+    from dataclasses import replace
+
+    return replace(inputs, operating=inputs.operating.resolve(), surface=inputs.surface.resolve(),
+                   mpd=inputs.mpd.resolve(),
+                   wft_classes=[replace(w, path=None if w.path is None else w.path.resolve())
+                                for w in inputs.wft_classes])
+
+
 #: default tile width (columns) of the per-cell stages: tiles off the road are skipped
 DEFAULT_TILE_COLS = 512
 
@@ -602,7 +612,9 @@ def potential_raster(out_path: str | Path, inputs: PotentialInputs, *, block_row
     block_rows = rows_per_block(block_rows, len(names) * grid.width, 1 << 26)
     blocks = plan_tiles(grid.height, grid.width, block_rows=block_rows, tile_cols=tile_cols)
     keep = occupied(inputs.operating, "speed_kmh", [t for row in blocks for t in row])
-    task = partial(potential_tile, inputs, grid, len(names))
+    # absolute paths in the tasks: a worker of a remote scheduler need not share this process's folder
+    # (the files must be on a file system it sees); the tag keeps the paths as given
+    task = partial(potential_tile, _absolute_paths(inputs), grid, len(names))
     with atomic_output(out_path) as tmp:
         with rasterio.open(tmp, "w", **stage_profile(grid, len(names), fast=True)) as dst:
             for i, name in enumerate(names, start=1):

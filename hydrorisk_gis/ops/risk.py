@@ -270,7 +270,7 @@ def risk_raster(out_path: str | Path, json_path: str | Path, *, potential: str |
     # blocks of at most ~8 M H_P values (64 MB as float64) whatever the grid's width
     block_rows = rows_per_block(block_rows, n_s * n_v * n_w * grid.width, 1 << 23)
     spec = RiskTileSpec(
-        potential=potential, rain_classes=rain_classes,
+        potential=potential.resolve(), rain_classes=rain_classes.resolve(),  # absolute: any worker can open them
         hp_index=tuple(pnames.index(hp_band(s, v, w)) + 1 for s in scenarios for v in vehicles for w in classes),
         mech_index=tuple(pnames.index(mechanism_band(w)) + 1 for w in classes),
         p_index=tuple(rnames.index(b) + 1 for b in p_bands),
