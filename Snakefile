@@ -49,3 +49,5 @@ rule all:
 
 
 include: "workflow/rules/calibrate.smk"
+include: "workflow/rules/mitigation.smk"
+include: "workflow/rules/uncertainty.smk"

@@ -36,6 +36,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo-crashes": ("demo_crashes", "Draw the demo's synthetic wet-crash file from a finished run at a stated truth."),
     "mitigation": ("mitigation", "Mitigation what-ifs: edit a run's rasters along a section; compare H_R per section."),
     "uncertainty": ("uncertainty", "Monte Carlo bands of H_R per section (hr_p5/p50/p95) and hotspot-rank stability."),
+    "demo-rainfall-bounds": ("demo_rainfall_bounds", "Stand-in NOAA upper/lower bound grids for the demo (mean x (1 +/- b))."),
     "split": ("split", "Cut a road network into parts (statewide runs), or write one part's network."),
     "merge": ("merge", "Merge the parts of a split run: one risk GeoPackage, network-wide ranks, raster mosaics."),
 }

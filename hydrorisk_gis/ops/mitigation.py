@@ -43,6 +43,20 @@ log = logging.getLogger(__name__)
 LAYERS = ("surface", "mpd_mm", "mannings_n", "operating")
 #: surface code of a section's cells whose F60 a scenario changes: the original code + this
 F60_CODE_OFFSET = 1000
+#: The demo's what-ifs (used when ``mitigation.scenarios`` is empty and the demo is on; kept here,
+#: not in config/demo.yaml, whose text the base run's risk.gpkg records). Stations in m along the
+#: demo road; its film hotspots sit in the superelevation transitions near 208-225 m and 390 m
+#: (docs/validation.md).
+DEMO_SCENARIOS = (
+    {"name": "speed_70", "section": {"road_id": "12099000", "station_from_m": 150, "station_to_m": 450},
+     "speed_kmh": 70},
+    {"name": "ogfc_transitions", "section": {"road_id": "12099000", "station_from_m": 190, "station_to_m": 240},
+     "mpd_mm": 1.5, "mannings_n": 0.0355, "f60": 0.35},
+    {"name": "fill_ruts", "section": {"road_id": "12099000", "station_from_m": 0, "station_to_m": 600},
+     "fill_ruts": True},
+    {"name": "steeper_transition", "section": {"road_id": "12099000", "station_from_m": 195, "station_to_m": 235},
+     "cross_slope_change": 0.01},
+)
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")
 _BOUNDS = {  # key: (low, high, unit) — physical ranges, not recommendations
     "mpd_mm": (0.0, 5.0, "mm"), "mannings_n": (0.005, 0.1, "s/m^(1/3)"), "f60": (0.01, 1.0, ""),

@@ -478,3 +478,55 @@ def uncertainty_figure(table, summary, path) -> None:
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)
+
+
+# --- the demo's stand-in bound grids ---------------------------------------------------------
+
+def bound_grid_name(name: str, estimate: str) -> str:
+    """``se10yr60ma.asc`` → ``se10yr60mu.asc`` (estimate ``u``) or ``…ml.asc`` (``l``): NOAA's names."""
+    import re
+
+    if estimate not in ("u", "l"):
+        raise InvalidArgumentError(f"estimate must be 'u' or 'l', got {estimate!r}")
+    out, n = re.subn(r"a(_ams)?\.asc$", rf"{estimate}\1.asc", name)
+    if n != 1:
+        raise InvalidArgumentError(f"'{name}' is not a NOAA mean-estimate grid name ({{region}}{{T}}yr{{DD}}ma.asc)")
+    return out
+
+
+def write_scaled_bound_grids(paths, outdir, *, bound: float) -> list:
+    """Stand-ins for NOAA's 90 % bound grids: each mean grid × (1 + bound) (``u``) and × (1 − bound) (``l``).
+
+    For the demo only, which has no published bound grids: the band is a stated
+    assumption, not NOAA's values. Integer depths (1/1000 in) and the −9 nodata are kept;
+    written with GDAL's AAIGrid driver (rasterio).
+    """
+    from pathlib import Path
+
+    import rasterio
+
+    from hydrorisk_gis.io.atomic import atomic_output
+
+    if not (0 < bound < 1):
+        raise InvalidArgumentError(f"--bound {bound} must be in (0, 1), e.g. 0.2")
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for path in paths:
+        with rasterio.open(path) as src:
+            data = src.read(1)
+            nodata = src.nodata if src.nodata is not None else -9
+            profile = {"driver": "AAIGrid", "width": src.width, "height": src.height, "count": 1,
+                       "dtype": "int32", "transform": src.transform, "nodata": nodata}
+        valid = data != nodata
+        for estimate, factor in (("u", 1 + bound), ("l", 1 - bound)):
+            out = outdir / bound_grid_name(Path(path).name, estimate)
+            scaled = np.where(valid, np.rint(data * factor), nodata).astype(np.int32)
+            with atomic_output(out) as tmp:
+                with rasterio.open(tmp, "w", **profile) as dst:
+                    dst.write(scaled, 1)
+            for extra in Path(str(out) + ".aux.xml"), out.with_suffix(".prj"):
+                if extra.exists():
+                    extra.unlink()
+            written.append(out)
+    return written

@@ -808,6 +808,140 @@ properties:
         default: false
         description: Add a baseline rate of wet crashes per wet pass that the map does not explain.
 
+  mitigation:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: >-
+      Mitigation what-ifs (docs/mitigation.md), run only when asked for (`snakemake --cores 2
+      mitigation`): each scenario edits the run's working rasters on a section and reruns
+      only the stages the change touches (speed, F60: potential and risk; MPD, Manning n:
+      also the WFT solves; geometry: also the routing), under results/<region>/mitigation/<name>/;
+      results/<region>/mitigation.gpkg compares them with the base run per road section.
+    properties:
+      scenarios:
+        type: array
+        default: []
+        description: >-
+          The scenarios: name (letters, digits, _ or -); section, either {road_id,
+          station_from_m, station_to_m, and optionally direction, lane_index} (stations in m
+          as in segments.gpkg) or {polygon_wkt} in the grid CRS; and one or more changes:
+          mpd_mm (0-5 mm), mannings_n (0.005-0.1), f60 (0.01-1), cross_slope_change and
+          grade_change (m/m, -0.1-0.1; a positive cross_slope_change steepens the existing
+          crossfall), fill_ruts (true: the straight-edge rut depth filled), speed_kmh
+          (1-200) or speed_change_kmh (-150-150). Empty with the demo on: the demo's four
+          scenarios (hydrorisk_gis/ops/mitigation.py, DEMO_SCENARIOS).
+        items:
+          type: object
+          required: [name, section]
+          additionalProperties: false
+          properties:
+            name: {type: string, pattern: "^[A-Za-z][A-Za-z0-9_-]{0,63}$", description: "Scenario name (a folder and a wildcard)."}
+            section:
+              type: object
+              additionalProperties: false
+              properties:
+                road_id: {type: [string, integer], description: "Road of the section (road_id of segments.gpkg)."}
+                station_from_m: {type: number, description: "Start station (m, as in segments.gpkg)."}
+                station_to_m: {type: number, description: "End station (m)."}
+                direction: {type: integer, enum: [-1, 1], description: "Only this direction (+1 along the line, -1 against)."}
+                lane_index: {type: integer, minimum: 1, description: "Only this lane (1 = outermost)."}
+                polygon_wkt: {type: string, description: "A polygon in the grid CRS (WKT) instead of a road range; every cell inside."}
+            mpd_mm: {type: number, minimum: 0, maximum: 5, description: "New mean profile depth (mm): WFT and friction."}
+            mannings_n: {type: number, minimum: 0.005, maximum: 0.1, description: "New Manning n of the sheet flow (s/m^(1/3))."}
+            f60: {type: number, minimum: 0.01, maximum: 1, description: "New IFI friction number F60 (ASTM E1960)."}
+            cross_slope_change: {type: number, minimum: -0.1, maximum: 0.1, description: "Crossfall added (m/m), steepening the existing one."}
+            grade_change: {type: number, minimum: -0.1, maximum: 0.1, description: "Grade added along the mean heading (m/m)."}
+            fill_ruts: {type: boolean, description: "Fill the ruts to the straight edge (rut_depth_mm.tif)."}
+            speed_kmh: {type: number, minimum: 1, maximum: 200, description: "New mapped speed (km/h) on the section."}
+            speed_change_kmh: {type: number, minimum: -150, maximum: 150, description: "Change of the mapped speed (km/h)."}
+
+  uncertainty:
+    type: object
+    default: {}
+    additionalProperties: false
+    description: >-
+      Monte Carlo bands of H_R per road section (docs/uncertainty.md), run only when asked
+      for (`snakemake --cores 2 uncertainty`): alpha and beta, the fleet shares and the
+      rainfall-frequency bounds are drawn; PM is computed once and Eq. 8 re-evaluated per
+      draw. Writes results/<region>/uncertainty/uncertainty.gpkg (hr_p5, hr_p50, hr_p95,
+      top_share per section).
+    properties:
+      draws:
+        type: integer
+        minimum: 10
+        maximum: 100000
+        default: 500
+        description: Number of Monte Carlo draws.
+      seed:
+        type: integer
+        minimum: 0
+        default: 1
+        description: Seed of the draws (the same seed gives the same bands).
+      calibration:
+        type: [string, "null"]
+        default: null
+        description: >-
+          A calibration.json (`hydrorisk calibrate`) whose 95 % intervals set the spreads of
+          ln alpha and ln(-beta); use it with a run made with its calibrated alpha and beta.
+          null = alpha_log_sd and beta_log_sd.
+      alpha_log_sd:
+        type: number
+        minimum: 0
+        maximum: 2
+        default: 0.15
+        description: >-
+          SD of ln alpha without a calibration (0.15: alpha within about x/1.34 at 95 %; a
+          judgment, not a measurement).
+      beta_log_sd:
+        type: number
+        minimum: 0
+        maximum: 2
+        default: 0.25
+        description: SD of ln(-beta) without a calibration (a judgment, not a measurement).
+      fleet_concentration:
+        type: [number, "null"]
+        minimum: 1
+        maximum: 1000000
+        default: 100
+        description: >-
+          Dirichlet concentration c of the fleet shares (share SD = sqrt(p(1-p)/(c+1)): 100
+          gives 0.029 for a share of 0.1); null = shares fixed.
+      rainfall_upper:
+        type: array
+        items: {type: string}
+        default: []
+        description: >-
+          NOAA Atlas 14 upper 90 % bound grids ({region}{T}yr{DD}mu.asc), the same
+          intervals and durations as inputs.rainfall; with rainfall_lower, P(W|S) is drawn
+          between the bounds. Empty = not sampled (the demo writes stand-ins, see
+          demo_rainfall_bound).
+      rainfall_lower:
+        type: array
+        items: {type: string}
+        default: []
+        description: NOAA Atlas 14 lower 90 % bound grids ({region}{T}yr{DD}ml.asc).
+      demo_rainfall_bound:
+        type: number
+        exclusiveMinimum: 0
+        maximum: 0.9
+        default: 0.2
+        description: >-
+          Demo only: its bound grids are the mean grids x (1 +/- this), a stand-in for
+          NOAA's u/l grids (not published values).
+      rain_t_max:
+        type: number
+        minimum: 0
+        maximum: 5
+        default: 1.5
+        description: >-
+          The rainfall draw t = z/1.645 (t = 1 at a 90 % bound) is clipped to +/- this.
+      top_n:
+        type: integer
+        minimum: 1
+        default: 10
+        description: Size of the hotspot list whose rank stability is reported.
+
   split:
     type: object
     default: {}
