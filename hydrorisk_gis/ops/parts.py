@@ -24,11 +24,11 @@ across the lanes: for a pavement width W, cross-slope C and grade G the path run
 W·√(1 + (G/C)²) and reaches W·G/C along the road; 3 lanes (11 m), the 1.5 % least
 cross-slope and a 6 % grade give 44 m (a superelevation transition, where C passes
 through 0, reaches further, over the length of the flat section). The default 50 m
-covers that; check it with the ``flow_length_m`` band of ``work/routing.tif`` of a
-pilot part. Off the pavement, the grid keeps ``grid.buffer_m`` beyond the part's
-network, as an unsplit run does. The part's network file holds its own features and
-the pieces of the other parts' features within the buffer (their pavement drains onto
-the part's); every row names the part that owns it (:data:`OWNER_COLUMN`), and the
+covers that; check it with the ``flowpath_length_m`` band of ``work/routing.tif`` of a
+pilot part (the demo: at most 8.3 m over its pavement). Off the pavement, the grid keeps
+``grid.buffer_m`` beyond the part's network, as an unsplit run does. The part's network
+file holds its own features and the pieces of the other parts' features within the
+buffer (their pavement drains onto the part's); every row names the part that owns it (:data:`OWNER_COLUMN`), and the
 merge keeps only what each part owns.
 """
 
