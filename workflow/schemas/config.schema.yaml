@@ -131,6 +131,8 @@ properties:
         description: CRS of LAS/LAZ scans whose header has none.
       scan_classes:
         type: [string, integer, array, "null"]
+        minimum: 0
+        maximum: 255
         items: {type: integer, minimum: 0, maximum: 255}
         default: null
         description: Keep only these ASPRS classification codes, comma-separated ("11,2") or a list ([11, 2]).
