@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import os
 import resource
-import shutil
 import signal
 import subprocess
 import sys
@@ -349,10 +348,9 @@ def test_the_shipped_configs_load(tmp_path):
 
 
 def _repo_copy(dest: Path) -> Path:
-    for name in ("Snakefile", "config", "workflow"):
-        src = REPO / name
-        (shutil.copytree if src.is_dir() else shutil.copy2)(src, dest / name)
-    return dest
+    from conftest import copy_workflow
+
+    return copy_workflow(dest)
 
 
 def _dry_run(cwd: Path, *args: str) -> subprocess.CompletedProcess:
@@ -361,9 +359,10 @@ def _dry_run(cwd: Path, *args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=600, env=env)
 
 
-#: cases that Snakemake's own loader reads differently: it reports a YAML error itself
-#: (without the file or the line) and keeps the last of two equal keys
-SNAKEMAKE_OWN = {"malformed_yaml", "tab_indentation", "key_given_twice", "not_a_mapping"}
+#: cases that Snakemake's own loader reads before the Snakefile: it reports a YAML error, an
+#: empty file or a list itself ("Config file must be given as JSON or YAML with keys at top
+#: level", without the file or the line) and keeps the last of two equal keys
+SNAKEMAKE_OWN = {"malformed_yaml", "tab_indentation", "key_given_twice", "not_a_mapping", "empty_file_has_no_inputs"}
 
 
 @pytest.mark.slow

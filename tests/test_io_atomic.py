@@ -61,3 +61,56 @@ def test_output_set_removes_every_output_when_a_later_one_fails(tmp_path):
         first.write_text("a")
         written.append(first)
     assert first.read_text() == "a"
+
+
+def _big_surface(path, n: int = 512):
+    import numpy as np
+    import rasterio
+    from rasterio.transform import from_origin
+
+    rows, cols = np.mgrid[0:n, 0:n]
+    z = 10.0 - 0.005 * rows - 0.0025 * cols + 0.002 * np.sin(cols / 7.0)
+    with rasterio.open(path, "w", driver="GTiff", width=n, height=n, count=1, dtype="float64", crs="EPSG:26917",
+                       transform=from_origin(500000.0, 3000000.0, 0.25, 0.25), nodata=-9999.0) as dst:
+        dst.write(z, 1)
+    return path
+
+
+@pytest.mark.slow
+def test_a_writer_killed_mid_write_leaves_nothing_that_looks_finished(tmp_path):
+    """`hydrorisk wft` killed with SIGKILL while it writes its GeoTIFF tile by tile: the output
+    name does not exist (only the writer's .partial temporary, which no reader takes for
+    the output); the rerun removes that temporary and writes the complete file."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    import rasterio
+
+    repo = Path(__file__).resolve().parents[1]
+    surface = _big_surface(tmp_path / "surface.tif")
+    out = tmp_path / "out"
+    out.mkdir()
+    argv = [sys.executable, "-m", "hydrorisk_gis.cli", "wft", str(surface), "--intensity", "40", "--tile-size", "32",
+            "--workers", "1", "-o", str(out / "wft.tif"), "--depth-out", str(out / "depth.tif")]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(repo), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    partial = []
+    while time.monotonic() < deadline and proc.poll() is None and not partial:
+        partial = [p for p in out.iterdir() if ".partial" in p.name and p.stat().st_size > 0]
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+    assert partial, "the writer ended before it could be killed mid-write"
+    names = sorted(p.name for p in out.iterdir())
+    assert "wft.tif" not in names and "depth.tif" not in names, names
+    assert all(n.startswith(".") and ".partial" in n for n in names), names
+    # the rerun: complete outputs, no temporary left
+    subprocess.run(argv, env=env, check=True, capture_output=True, timeout=600)
+    assert sorted(p.name for p in out.iterdir()) == ["depth.tif", "wft.tif"]
+    with rasterio.open(out / "wft.tif") as src:
+        assert src.shape == (512, 512) and (src.read(1, masked=True).count() > 0.9 * 512 * 512)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import glob
 import hashlib
 import json
 import os
@@ -98,18 +99,30 @@ def check_writable(*paths: str | os.PathLike | None) -> None:
         ensure_writable_dir(path.parent, what=f"folder of output '{path.name}'")
 
 
+def _remove_stale_temporaries(path: Path, suffix: str) -> None:
+    """Remove what a killed writer of *path* left (``.<stem>.<random>.partial<suffix>`` and its
+    ``.aux.xml``): a SIGKILL skips the clean-up below, and a rerun writes *path* again."""
+    pattern = f".{glob.escape(path.stem)}.*.partial{glob.escape(suffix)}"
+    for leftover in [*path.parent.glob(pattern), *path.parent.glob(pattern + ".aux.xml")]:
+        if leftover.is_dir():
+            shutil.rmtree(leftover, ignore_errors=True)
+        else:
+            leftover.unlink(missing_ok=True)
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, *, suffix: str | None = None):
     """Yield a temporary path beside *path*; move it into place only on success.
 
     The temporary file keeps *path*'s suffix (GDAL picks drivers by extension).
     On any exception the temporary file (or folder) is removed and *path* is left
-    as it was; a write that runs out of space (:data:`DISK_FULL_ERRNOS`) becomes one
+    as it was (the temporaries of an earlier writer that was killed are removed first); a write that runs out of space (:data:`DISK_FULL_ERRNOS`) becomes one
     :class:`DataFileError` line naming *path*.
     """
     path = Path(path)
     ensure_writable_dir(path.parent, what=f"folder of output '{path.name}'")
     suffix = path.suffix if suffix is None else suffix
+    _remove_stale_temporaries(path, suffix)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".partial{suffix}", dir=path.parent)
     os.close(fd)
     os.unlink(tmp_name)

@@ -1,0 +1,148 @@
+"""Resume after SIGKILL (issue 12, item 3): a workflow killed in the middle of the WFT stage
+and of the packaging stage, rerun with ``--rerun-incomplete``, ends with the same outputs
+as a run that was never interrupted.
+
+The demo, shortened to 200 m (``demo.length_m``) to keep the test light, and built up to ``results/demo/risk.gpkg`` and its tables
+and rasters (the package stage; the report figures are left out to keep the test light):
+
+1. run A, uninterrupted;
+2. run B in another copy: started, and its whole process group killed with SIGKILL one
+   second after Snakemake starts the first ``wft`` job; what is on disk then holds no
+   file that looks finished but is not (every GeoTIFF under ``results/`` opens and
+   reads in full; no ``risk.gpkg``); rerun with ``--rerun-incomplete`` to the end;
+3. in B again, the package job forced (``--forcerun package``) and killed the same way
+   while it writes; no ``risk.gpkg`` remains; rerun with ``--rerun-incomplete``.
+
+Then B's outputs equal A's: the work rasters by content (pixels bit for bit, grid,
+bands, tags), the delivered Cloud-Optimized GeoTIFFs and the CSV tables byte for byte,
+``risk.gpkg`` table by table (both runs stamp the same ``SOURCE_DATE_EPOCH``; only
+provenance rows — the command line, config paths, work-file checksums — are left out,
+as in :mod:`tests.test_determinism`).
+"""
+
+from __future__ import annotations
+
+import os
+import selectors
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import rasterio
+
+from conftest import copy_workflow
+from test_determinism import DEMO_EPOCH, digest, gpkg_tables, raster_content, volatile_values
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parents[1]
+TARGET = "results/demo/risk.gpkg"
+LIGHT = "demo: {enabled: true, length_m: 200}\n"
+
+
+def _env() -> dict:
+    return {**os.environ, "SOURCE_DATE_EPOCH": DEMO_EPOCH,
+            "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+
+
+def _args(*extra: str) -> list[str]:
+    return [sys.executable, "-m", "snakemake", "--cores", "2", "--configfile", "config/demo.yaml", "light.yaml",
+            *extra, TARGET]
+
+
+def _run(cwd: Path, *extra: str) -> str:
+    proc = subprocess.run(_args(*extra), cwd=cwd, capture_output=True, text=True, timeout=3600, env=_env())
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return proc.stdout + proc.stderr
+
+
+def _run_and_kill(cwd: Path, rule: str, *extra: str, delay_s: float = 1.0) -> str:
+    """Start the workflow, SIGKILL its process group *delay_s* after Snakemake starts a *rule* job."""
+    proc = subprocess.Popen(_args(*extra), cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=_env(), start_new_session=True)
+    seen, started = [], None
+    selector = selectors.DefaultSelector()
+    selector.register(proc.stderr, selectors.EVENT_READ)
+    deadline = time.monotonic() + 3600
+    try:
+        while time.monotonic() < deadline:
+            if started is not None and time.monotonic() - started >= delay_s:
+                break
+            if not selector.select(timeout=0.1):
+                continue
+            line = proc.stderr.readline()
+            if not line:
+                break  # the workflow ended before the rule started
+            seen.append(line)
+            if started is None and line.strip() in (f"rule {rule}:", f"localrule {rule}:"):
+                started = time.monotonic()
+        assert started is not None, "".join(seen)[-3000:]
+        assert proc.poll() is None, f"the workflow ended before it could be killed:\n{''.join(seen)[-3000:]}"
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the group started here: Snakemake and its job shells
+        proc.wait(timeout=60)
+        proc.stderr.close()
+    return "".join(seen)
+
+
+def _assert_nothing_looks_finished_but_is_not(run: Path) -> None:
+    for path in sorted((run / "results").rglob("*.tif")):
+        if path.name.startswith("."):  # a writer's temporary (.<stem>.<random>.partial.tif): not an output
+            continue
+        with rasterio.open(path) as src:
+            for band in src.indexes:
+                src.read(band)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("resume")
+    a = copy_workflow(base / "a")
+    (a / "light.yaml").write_text(LIGHT)
+    _run(a)
+    b = copy_workflow(base / "b")
+    (b / "light.yaml").write_text(LIGHT)
+
+    _run_and_kill(b, "wft")
+    _assert_nothing_looks_finished_but_is_not(b)
+    assert not (b / TARGET).exists()
+    log = _run(b, "--rerun-incomplete")
+    assert "rule wft:" in log or "localrule wft:" in log
+
+    _run_and_kill(b, "package", "--forcerun", "package", delay_s=1.5)
+    assert not (b / TARGET).exists(), "the package job finished before the kill: lower delay_s"
+    _assert_nothing_looks_finished_but_is_not(b)
+    log = _run(b, "--rerun-incomplete")
+    assert "rule package:" in log or "localrule package:" in log
+    return a / "results" / "demo", b / "results" / "demo"
+
+
+def test_work_rasters_after_resume_equal_the_uninterrupted_run(runs):
+    ra, rb = runs
+    work = sorted(p.relative_to(ra) for p in (ra / "work").rglob("*.tif"))
+    assert len(work) > 10 and work == sorted(p.relative_to(rb) for p in (rb / "work").rglob("*.tif"))
+    assert [str(p) for p in work if raster_content(ra / p) != raster_content(rb / p)] == []
+
+
+def test_delivered_files_after_resume_are_the_same_bytes(runs):
+    ra, rb = runs
+    files = sorted(p.relative_to(ra) for d in ("rasters", "tables") for p in (ra / d).rglob("*") if p.is_file())
+    assert files and files == sorted(p.relative_to(rb) for d in ("rasters", "tables")
+                                     for p in (rb / d).rglob("*") if p.is_file())
+    assert [str(p) for p in files if digest(ra / p) != digest(rb / p)] == []
+
+
+def test_geopackage_after_resume_equals_the_uninterrupted_run(runs):
+    ra, rb = runs
+    ta, tb = gpkg_tables(ra / "risk.gpkg"), gpkg_tables(rb / "risk.gpkg")
+    assert ta.keys() == tb.keys() and all(ta[n] for n in ("segments", "hotspots"))
+    assert [n for n in ta if ta[n] != tb[n]] == []
+    assert volatile_values(ra / "risk.gpkg") == volatile_values(rb / "risk.gpkg")
+
+
+def test_no_temporary_is_left_after_the_resumed_run(runs):
+    _, rb = runs
+    assert sorted(str(p) for p in rb.rglob("*partial*")) == []
