@@ -39,7 +39,12 @@ rule calibrate:
         crashes=lambda wc: workflow_crash_file(config, demo=DEMO_ON, region=wc.region),
     output:
         summary=f"{CALIBRATION_DIR}/calibration.json",
-        plot=f"{CALIBRATION_DIR}/calibration.png",
+        plot=report(
+            f"{CALIBRATION_DIR}/calibration.png",
+            caption="../report/calibration.rst",
+            category="Calibration, mitigation and uncertainty",
+            labels={"figure": "calibration"},
+        ),
         overlay=f"{CALIBRATION_DIR}/calibrated_config.yaml",
         fleet=f"{CALIBRATION_DIR}/fleet_calibrated.csv",
         sections=f"{CALIBRATION_DIR}/sections.csv",

@@ -157,7 +157,7 @@ if MITIGATION:
             figure=report(
                 f"{RESULTS}/report/mitigation.png",
                 caption="../report/mitigation.rst",
-                category="Mitigation and uncertainty",
+                category="Calibration, mitigation and uncertainty",
                 labels={"figure": "mitigation what-ifs"},
             ),
         params:

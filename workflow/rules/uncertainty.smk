@@ -76,7 +76,7 @@ rule uncertainty_bands:
         figure=report(
             f"{RESULTS}/report/uncertainty.png",
             caption="../report/uncertainty.rst",
-            category="Mitigation and uncertainty",
+            category="Calibration, mitigation and uncertainty",
             labels={"figure": "uncertainty bands"},
         ),
     params:
