@@ -49,8 +49,9 @@ def _env() -> dict:
 
 
 def _args(*extra: str) -> list[str]:
-    return [sys.executable, "-m", "snakemake", "--cores", "2", "--configfile", "config/demo.yaml", "light.yaml",
-            *extra, TARGET]
+    # the target first: --configfile and --forcerun take every word after them
+    return [sys.executable, "-m", "snakemake", TARGET, "--cores", "2", *extra, "--configfile", "config/demo.yaml",
+            "light.yaml"]
 
 
 def _run(cwd: Path, *extra: str) -> str:
