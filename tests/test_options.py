@@ -48,6 +48,12 @@ def _sample(param_type, where) -> str:
     if isinstance(param_type, click.Choice):
         return param_type.choices[0]
     if isinstance(param_type, click.Path):
+        if param_type.exists:  # an input click itself checks: make one (under given/, not an output)
+            if not param_type.file_okay:
+                where.mkdir(parents=True, exist_ok=True)
+            else:
+                where.parent.mkdir(parents=True, exist_ok=True)
+                where.touch()
         return str(where)
     if param_type in (click.INT, click.FLOAT):
         return "1"
@@ -60,7 +66,7 @@ def _required_args(command: click.Command, tmp_path, *, leave_out: str) -> list[
     for param in command.params:
         if not param.required or (isinstance(param, click.Option) and leave_out in param.opts):
             continue
-        where = tmp_path / "out" / param.name
+        where = tmp_path / ("given" if getattr(param.type, "exists", False) else "out") / param.name
         if isinstance(param.type, click.Tuple):
             values = [_sample(t, where) for t in param.type.types]
         else:
@@ -134,7 +140,8 @@ def test_a_bad_value_is_one_line_naming_the_option(name, flag, tmp_path, capfd):
         assert lines[0].startswith(f"hydrorisk: error: {name}: "), lines[0]
         assert f"'{flag}'" in lines[0] and bad in lines[0], (bad, lines[0])
         assert f"hydrorisk {name} --help" in lines[0]
-        assert not any(tmp_path.rglob("*")), f"{name} {flag} {bad} wrote {list(tmp_path.rglob('*'))}"
+        written = [f for f in tmp_path.rglob("*") if "given" not in f.relative_to(tmp_path).parts]
+        assert not written, f"{name} {flag} {bad} wrote {written}"
 
 
 @pytest.mark.parametrize("name, flag", CASES)

@@ -6,6 +6,8 @@ import json
 
 import click
 
+from hydrorisk_gis.commands import options
+
 
 def _scenario(text: str):
     from hydrorisk_gis.errors import InvalidArgumentError
@@ -35,7 +37,7 @@ def command():
               help="The run's segments.gpkg (road_id, direction, lane_index per segment_id).")
 @click.option("--rut-depth", type=click.Path(dir_okay=False, exists=True), default=None,
               help="rut_depth_mm.tif (fill_ruts).")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="The scenario's copy.")
+@options.output("The scenario's copy.")
 def edit(scenario_json, layer, base, operating, segments, rut_depth, output):
     """Write the scenario's copy of LAYER with its changes on the section."""
     from hydrorisk_gis.io.atomic import check_writable
@@ -53,7 +55,7 @@ def edit(scenario_json, layer, base, operating, segments, rut_depth, output):
               help="A scenario (JSON) and its risk.tif; repeat per scenario.")
 @click.option("--operating", required=True, type=click.Path(dir_okay=False, exists=True))
 @click.option("--segments", required=True, type=click.Path(dir_okay=False, exists=True))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="mitigation.gpkg")
+@options.output("mitigation.gpkg")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="The table as CSV.")
 @click.option("--figure", type=click.Path(dir_okay=False), default=None, help="The report figure (PNG).")
 def table(base_risk, scenarios, operating, segments, output, csv_path, figure):

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import click
 
+from hydrorisk_gis.commands import options
+
 
 @click.command(name="uncertainty")
 @click.argument("run_dir", type=click.Path(file_okay=False, exists=True))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="uncertainty.gpkg")
-@click.option("--json", "json_path", required=True, type=click.Path(dir_okay=False), help="uncertainty.json")
+@options.output("uncertainty.gpkg")
+@options.json_summary("uncertainty.json")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="The table as CSV.")
 @click.option("--figure", type=click.Path(dir_okay=False), default=None, help="The report figure (PNG).")
 @click.option("--draws", type=int, default=500, show_default=True, help="Monte Carlo draws.")
-@click.option("--seed", type=int, default=1, show_default=True, help="Seed of the draws.")
+@options.seed(1, "Seed of the draws.")
 @click.option("--calibration", type=click.Path(dir_okay=False, exists=True), default=None,
               help="calibration.json: the spreads of ln alpha and ln(-beta) from its 95 % intervals.")
 @click.option("--alpha-log-sd", type=float, default=0.15, show_default=True,
