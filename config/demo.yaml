@@ -55,6 +55,8 @@ wft:
   mannings_n: null    # null = per surface type (work/mannings_n.tif); a number overrides every cell
   min_slope: 0.001
   tile_size: 1024
+  hybrid_max_window_cells: 1000000   # the demo's windows whole (its largest, at 400 mm/h, is ~560 000 cells),
+                                     # so its films stay those published; own data keeps the 40 000 default
 
 rain:
   format: auto                 # the demo's NOAA Atlas 14 grids: se{T}yr{05,10,15,30,60}ma.asc
