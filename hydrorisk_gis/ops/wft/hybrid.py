@@ -162,13 +162,21 @@ def hot_windows(hot: np.ndarray, *, pad_cells: int, max_cells: int | None = None
         ir1 = r1 if r1 == nrows else r1 - pad
         ic0 = c0 if c0 == 0 else c0 + pad
         ic1 = c1 if c1 == ncols else c1 - pad
-        win = Window(r0, r1, c0, c1, ir0, max(ir0, ir1), ic0, max(ic0, ic1))
-        if max_cells is None or win.cells <= max_cells:
-            windows.append(win)
+        windows.append(Window(r0, r1, c0, c1, ir0, max(ir0, ir1), ic0, max(ic0, ic1)))
+    return windows if max_cells is None else cap_windows(windows, hot, max_cells=max_cells, pad_cells=pad)
+
+
+def cap_windows(windows: list[Window], hot: np.ndarray, *, max_cells: int, pad_cells: int) -> list[Window]:
+    """*windows* with each one of more than *max_cells* cells replaced by its pieces
+    (:func:`split_window`) that hold a hot cell in their interior."""
+    out = []
+    for win in windows:
+        if win.cells <= max_cells:
+            out.append(win)
             continue
-        windows.extend(piece for piece in split_window(win, max_cells=max_cells, pad_cells=pad, shape=hot.shape)
-                       if hot[piece.ir0:piece.ir1, piece.ic0:piece.ic1].any())
-    return windows
+        out.extend(piece for piece in split_window(win, max_cells=max_cells, pad_cells=pad_cells, shape=hot.shape)
+                   if hot[piece.ir0:piece.ir1, piece.ic0:piece.ic1].any())
+    return out
 
 
 def min_window_cells(pad_cells: int) -> int:
@@ -385,9 +393,10 @@ def solve_hybrid(job: WftJob, *, inflow: bool = True, inset_cells: int = INFLOW_
     z, domain = surface.read()
     domain &= np.isfinite(bands["wft_mm"])
     hot = domain & ((bands["wft_mm"] > hybrid_wft_mm) | flag)
-    windows = hot_windows(hot, pad_cells=pad_cells, max_cells=max_cells)
+    whole = hot_windows(hot, pad_cells=pad_cells)
+    windows = cap_windows(whole, hot, max_cells=max_cells, pad_cells=pad_cells)
     rain_m_s = options.rain_m_s
-    unsplit = len(hot_windows(hot, pad_cells=pad_cells))
+    unsplit = len(whole)
     log.info("hybrid: %d hot cells in %d window(s) of at most %d cells (%d before the split), padding %d cells",
              int(hot.sum()), len(windows), max_cells, unsplit, pad_cells)
     kin_depth = depth.copy()  # the kinematic depth and speed q/h (m, m/s), for the cost estimates
