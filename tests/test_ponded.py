@@ -144,3 +144,22 @@ def test_a_capped_pond_is_a_film_with_a_finite_hydroplaning_speed(model):
             return max(10.409 / wd ** 0.06 + 3.507, (28.952 / wd ** 0.06 - 7.817) * txd ** 0.14)
 
         assert deep / capped == pytest.approx(a_factor(pond_film_mm + 2490.0) / a_factor(pond_film_mm), rel=1e-9)
+
+
+def test_ponded_area_reaches_the_agency_table_in_both_unit_systems(utm_crs):
+    from hydrorisk_gis.ops.agency_tables import segments_table
+    from hydrorisk_gis.kernels.units import M_PER_FT
+
+    shape = (4, 10)
+    seg = np.ones(shape)
+    ponded = np.zeros(shape)
+    ponded[1:3, 2:5] = 1  # 6 cells
+    segments = gpd.GeoDataFrame({"segment_id": [1], "road_id": ["A"], "direction": [1], "lane_index": [1],
+                                 "station_from_m": [0.0], "station_to_m": [10.0]},
+                                geometry=[LineString([(500000, 3000000), (500010, 3000000)])], crs=utm_crs)
+    stats = segment_statistics(segments, segment_id_grid=seg, hr=np.full(shape, 1e-4), cell_area_m2=DX * DX,
+                               rank_by="hr_cell_p95", ponded=ponded)
+    si = segments_table(stats, units="si")
+    us = segments_table(stats, units="us")
+    assert si["ponded_area_m2"].item() == pytest.approx(6 * DX * DX)
+    assert us["ponded_area_ft2"].item() == pytest.approx(6 * DX * DX / M_PER_FT ** 2, rel=1e-6)
