@@ -10,12 +10,15 @@ for the demo's files); this script says how fast they come.
 Performance margin: ``performance_margin`` on ``--points`` random required points
 (A_brk, A_y uniform in [-1, 1] g) and friction (mu_x, mu_y uniform in [0.1, 1]), grade
 and cross-slope 0.02, after a warm-up call on 10 points (numba compiles on first use).
-Printed: points per second of each repeat (minimum, median, maximum), the numba
-threads, and the 1-minute load average before and after (the machine may be shared).
+Printed: points per wall-clock second and per CPU second of the process (all its
+threads) of each repeat (minimum, median, maximum), the numba threads, and the 1-minute
+load average before and after. On a shared machine the wall-clock rate falls with the
+load; the rate per CPU second much less.
 
 Demo site: ``hydrorisk_gis.demo.site.write_demo_site`` at its default length into a
 temporary folder, ``--repeat`` times: seconds per run (minimum, median, maximum) and
-the bytes written. The demo site's own budget is under 60 s and 30 MB.
+the bytes written, wall-clock and CPU. The demo site's own budget is under 60 s and
+30 MB.
 """
 
 from __future__ import annotations
@@ -36,34 +39,36 @@ def _spread(values: list[float]) -> str:
     return f"min {min(values):.3g}, median {statistics.median(values):.3g}, max {max(values):.3g}"
 
 
-def bench_margin(points: int, repeat: int) -> list[float]:
-    """Points per second of :func:`performance_margin`, one figure per repeat."""
+def bench_margin(points: int, repeat: int) -> tuple[list[float], list[float]]:
+    """Points per wall-clock second and per CPU second of :func:`performance_margin`, one pair per repeat."""
     from hydrorisk_gis import performance_margin
 
     rng = np.random.default_rng(0)
     a_brk, a_y = rng.uniform(-1.0, 1.0, (2, points))
     mu_x, mu_y = rng.uniform(0.1, 1.0, (2, points))
     performance_margin(a_brk[:10], a_y[:10], mu_x=mu_x[:10], mu_y=mu_y[:10], tan_grade=0.0, tan_cross=0.0)
-    rates = []
+    wall, cpu = [], []
     for _ in range(repeat):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         performance_margin(a_brk, a_y, mu_x=mu_x, mu_y=mu_y, tan_grade=0.02, tan_cross=0.02)
-        rates.append(points / (time.perf_counter() - start))
-    return rates
+        wall.append(points / (time.perf_counter() - start))
+        cpu.append(points / (time.process_time() - start_cpu))
+    return wall, cpu
 
 
-def bench_demo_site(repeat: int) -> tuple[list[float], int]:
-    """Seconds per :func:`write_demo_site` at its default length, and the bytes it wrote."""
+def bench_demo_site(repeat: int) -> tuple[list[float], list[float], int]:
+    """Wall-clock and CPU seconds per :func:`write_demo_site` at its default length, and the bytes it wrote."""
     from hydrorisk_gis.demo.site import write_demo_site
 
-    seconds, size = [], 0
+    wall, cpu, size = [], [], 0
     for _ in range(repeat):
         with tempfile.TemporaryDirectory(prefix="bench_demo_site_") as tmp:
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             write_demo_site(Path(tmp) / "site")
-            seconds.append(time.perf_counter() - start)
+            wall.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - start_cpu)
             size = sum(p.stat().st_size for p in Path(tmp).rglob("*") if p.is_file())
-    return seconds, size
+    return wall, cpu, size
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -79,14 +84,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
           f"numba {numba.__version__}, numba threads {numba.get_num_threads()}")
     load0 = os.getloadavg()[0]
-    rates = bench_margin(args.points, args.repeat)
-    print(f"performance_margin, {args.points:,} points: {_spread([r / 1e6 for r in rates])} million points/s "
+    wall, cpu = bench_margin(args.points, args.repeat)
+    print(f"performance_margin, {args.points:,} points, million points per wall-clock s: "
+          f"{_spread([r / 1e6 for r in wall])}; per CPU s: {_spread([r / 1e6 for r in cpu])} "
           f"(load {load0:.1f} -> {os.getloadavg()[0]:.1f})")
     if not args.skip_demo:
         load0 = os.getloadavg()[0]
-        seconds, size = bench_demo_site(args.demo_repeat)
-        print(f"write_demo_site, default length: {_spread(seconds)} s per run, {size / 1e6:.1f} MB written "
-              f"(load {load0:.1f} -> {os.getloadavg()[0]:.1f})")
+        wall, cpu, size = bench_demo_site(args.demo_repeat)
+        print(f"write_demo_site, default length, {size / 1e6:.1f} MB: wall-clock s per run {_spread(wall)}; "
+              f"CPU s {_spread(cpu)} (load {load0:.1f} -> {os.getloadavg()[0]:.1f})")
     return 0
 
 
