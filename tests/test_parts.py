@@ -225,3 +225,47 @@ def test_a_part_reads_only_the_dem_tiles_over_its_grid(tmp_path):
     assert rasters_touching(tiles, part, crs=CRS, pad_m=30) == tiles[:2]  # reaches x = 413110
     assert rasters_touching(tiles + [missing], part, crs=CRS, pad_m=0) == [tiles[0], missing]
     assert rasters_touching(tiles, (414000.0, 2946040.0, 414010.0, 2946060.0), crs=CRS, pad_m=10) == []
+
+
+def test_a_diagonal_road_in_parts_costs_its_pavement_not_its_bounding_box():
+    """Issue 11 item 3: each part's grid is its own network's extent, not the network's.
+
+    A straight road at 45 degrees, L = 4 km in 40 features of 100 m, parts of 0.5 km:
+    an interior part's network runs l + 2b along the road (its 500 m and the pieces of
+    its neighbours within b = 50 m), so its grid is ((l + 2b)/sqrt 2 + 2g)^2 (g =
+    grid.buffer_m = 10 m), the end parts' ((l + b)/sqrt 2 + 2g)^2; the whole road's grid
+    is (L/sqrt 2 + 2g)^2. Within one cell per side.
+    """
+    import geopandas as gpd
+    import shapely
+
+    from hydrorisk_gis.io.grid import working_grid
+    from hydrorisk_gis.ops.parts import part_network, plan_parts
+
+    res, g, b, step = 0.25, 10.0, 50.0, 100.0
+    c = math.sqrt(0.5)
+    x0, y0 = 413000.0, 2946000.0
+    rows = [{"ROADWAY_ID": "R", "BEGIN_POST": i * step / 1609.344,
+             "geometry": shapely.LineString([(x0 + c * step * i, y0 + c * step * i),
+                                             (x0 + c * step * (i + 1), y0 + c * step * (i + 1))])} for i in range(40)]
+    frame = gpd.GeoDataFrame(rows, crs=CRS)
+    parts = plan_parts(frame, max_km=0.5 + 1e-9, road_column="ROADWAY_ID", station_column="BEGIN_POST")
+    assert len(parts) == 8 and all(len(p.features) == 5 for p in parts)
+
+    def cells(bounds):
+        grid = working_grid(np.asarray(bounds) + [-g, -g, g, g], crs=CRS, resolution_m=res)
+        return grid.width, grid.height
+
+    for k, p in enumerate(parts):
+        w, h = cells(part_network(frame, parts, p.name, buffer_m=b).total_bounds)
+        along = 500.0 + (2 * b if 0 < k < len(parts) - 1 else b)
+        side = (along * c + 2 * g) / res
+        assert abs(w - side) <= 1.01 and abs(h - side) <= 1.01
+    w, h = cells(frame.total_bounds)
+    assert abs(w - (4000 * c + 2 * g) / res) <= 1.01
+    whole = w * h
+    in_parts = sum(np.prod(cells(part_network(frame, parts, p.name, buffer_m=b).total_bounds)) for p in parts)
+    # (2828 + 20)^2 m^2 against 6 x (424 + 20)^2 + 2 x (389 + 20)^2: 5.3 times fewer cells (and the
+    # ratio grows with L: the whole road's grid goes as L^2, the parts' as L)
+    assert whole / in_parts == pytest.approx((4000 * c + 20) ** 2 / (6 * (600 * c + 20) ** 2 + 2 * (550 * c + 20) ** 2),
+                                             rel=0.01)

@@ -72,8 +72,9 @@ RULE_MEMORY: dict[str, RuleMemory] = {
     "figures": RuleMemory(300, 450, 0, "507 / 2097 MB (14 Dec: 1384, 2996 MB at 8.64, 17.2 M, fewer figures)"),
     # split runs (split:): the plan and a part's network read the network's lines only; the
     # merge holds the region's grid only for the GeoPackage's raster tables (as the package)
-    "split": RuleMemory(300, 0, 0, "the network's lines (demo: 190 MB)"),
-    "merge": RuleMemory(300, 185, 0, "as package on the region's grid (demo 2 parts: see docs/workflow.md)"),
+    "split": RuleMemory(300, 0, 0, "reads the network's lines only"),
+    "merge": RuleMemory(300, 185, 0, "242 MB on the demo in 2 parts at 0.5 m (0.16 M region cells, 17 Dec 2026); "
+                                     "grid_bytes as package, not measured larger"),
 }
 
 #: WFT solvers whose memory is flat in the grid (tiled end to end).
