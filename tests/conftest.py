@@ -4,11 +4,12 @@ come from ../shared/data/real and the tests that use them skip when it is absent
 The helpers are plain functions (a test module imports them: ``from conftest import
 write_geotiff``): :func:`write_geotiff` writes a synthetic raster, :func:`console_script`
 finds an installed command, :func:`copy_workflow` copies the workflow into a folder of its
-own for a Snakemake run.
+own for a Snakemake run, :func:`planned_jobs` reads the jobs a Snakemake run plans.
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -90,3 +91,16 @@ def copy_workflow(dest: Path) -> Path:
         else:
             shutil.copy2(src, dest / name)
     return dest
+
+
+def planned_jobs(text: str) -> dict[str, int]:
+    """Rule -> job count from the ``Job stats`` table Snakemake prints (``{}`` for "Nothing to be done")."""
+    if "Nothing to be done" in text:
+        return {}
+    jobs = {}
+    for line in text[text.index("Job stats:"):].splitlines()[3:]:
+        m = re.match(r"^(\S+)\s+(\d+)$", line.strip())
+        if not m or m.group(1) == "total":
+            break
+        jobs[m.group(1)] = int(m.group(2))
+    return jobs

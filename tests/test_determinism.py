@@ -37,6 +37,7 @@ import rasterio
 from rasterio.crs import CRS
 from rasterio.transform import Affine
 
+from conftest import write_geotiff
 from hydrorisk_gis.cli import main
 
 RES = 0.25
@@ -47,11 +48,8 @@ TRANSFORM = Affine(RES, 0.0, X0, 0.0, -RES, Y0)
 
 
 def _write(path, bands: dict, dtype="float32", nodata=np.nan):
-    with rasterio.open(path, "w", driver="GTiff", width=NCOL, height=NROW, count=len(bands), dtype=dtype,
-                       crs=CRS_UTM, transform=TRANSFORM, nodata=nodata) as dst:
-        for i, (name, arr) in enumerate(bands.items(), start=1):
-            dst.write(np.asarray(arr, dtype=dtype), i)
-            dst.set_band_description(i, name)
+    assert all(np.shape(arr) == (NROW, NCOL) for arr in bands.values())
+    write_geotiff(path, bands, crs=CRS_UTM, transform=TRANSFORM, dtype=dtype, nodata=nodata)
 
 
 def build_site(folder: Path) -> Path:

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import rasterio
 
-from conftest import console_script, copy_workflow
+from conftest import console_script, copy_workflow, planned_jobs
 
 pytestmark = pytest.mark.slow
 
@@ -43,17 +43,7 @@ def _clone_run(run: Path, dest: Path) -> Path:
 
 def _planned_jobs(proc: subprocess.CompletedProcess) -> dict[str, int]:
     """Rule -> job count from the 'Job stats' table of a dry run."""
-    text = proc.stdout + proc.stderr
-    if "Nothing to be done" in text:
-        return {}
-    table = text[text.index("Job stats:"):]
-    jobs = {}
-    for line in table.splitlines()[3:]:
-        m = re.match(r"^(\S+)\s+(\d+)$", line.strip())
-        if not m or m.group(1) == "total":
-            break
-        jobs[m.group(1)] = int(m.group(2))
-    return jobs
+    return planned_jobs(proc.stdout + proc.stderr)
 
 
 @pytest.fixture(scope="module")
