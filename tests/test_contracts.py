@@ -85,6 +85,9 @@ def test_the_stages_band_lists_are_the_contracts():
     assert OPERATING_BANDS == contracts.OPERATING.names
     assert set(OPERATING_READS) < set(OPERATING_BANDS)
     assert tuple(wft.ROUTING_BANDS) == contracts.ROUTING.names
+    from hydrorisk_gis.ops.wft.options import PONDED_BANDS
+
+    assert contracts.WFT.names[-len(PONDED_BANDS):] == PONDED_BANDS
     names = contracts.potential_band_names(["c"], ["car"], ["dry", "light"])
     assert contracts.POTENTIAL.problems(names, ["float32"] * len(names), math.nan) == []
 
