@@ -6,7 +6,7 @@ The scheme. Eq. 14 averaged over a section's cells is
 
 (j: the Gauss–Hermite speed nodes, docs/model.md). PM depends on the films, friction,
 speeds and geometry, not on α, β, P(V) or P(W|S). So PM is computed once per cell,
-vehicle class, WFT class and speed node (``ops.risk.evaluate_cells(..., pm_nodes=True)``
+vehicle class, WFT class and speed node (``ops.potential.evaluate_cells(..., pm_nodes=True)``
 on the inputs stored in potential.tif, as the calibration does), binned per section and
 vehicle class in ln PM with its first two moments (``ops.calibrate.MomentAccumulator``:
 relative error below 1e-6 at the seed's α, β against the sum over every sample), and each
@@ -207,7 +207,7 @@ def model_from_run(run_dir, *, rain_upper=None, rain_lower=None, block_rows: int
 
     from hydrorisk_gis.io.rasters import read_grid_spec, require_same_grid
     from hydrorisk_gis.ops.calibrate_run import _band_rows, _resolve_stored, run_paths
-    from hydrorisk_gis.ops.risk import evaluate_cells, load_block, read_potential_inputs
+    from hydrorisk_gis.ops.potential import evaluate_cells, load_block, read_potential_inputs
 
     paths = run_paths(run_dir)
     work = paths["work"]

@@ -116,9 +116,6 @@ if MITIGATION:
         output:
             f"{MIT_DIR}/potential.tif",
         params:
-            wft=lambda wc, input: " ".join(
-                f"--wft {name} {path} {RAIN_SPEED_FACTOR[name]:g}" for name, path in zip(RAIN_NAMES, input.wft)
-            ),
             # the section's cells carry code + F60_CODE_OFFSET when the scenario changes F60
             surface_types=lambda wc: repeat(
                 "--surface-type",
@@ -136,6 +133,10 @@ if MITIGATION:
         input:
             potential=f"{MIT_DIR}/potential.tif",
             rain=f"{WORK}/rain_classes.tif",
+            operating=mit_file("operating"),
+            surface=mit_file("surface"),
+            mpd=mit_file("mpd_mm"),
+            wft=mit_wft,
         output:
             risk=f"{MIT_DIR}/risk.tif",
             summary=f"{MIT_DIR}/risk.json",
