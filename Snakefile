@@ -49,5 +49,9 @@ rule all:
 
 
 include: "workflow/rules/calibrate.smk"
-include: "workflow/rules/mitigation.smk"
-include: "workflow/rules/uncertainty.smk"
+# Mitigation scenarios and the uncertainty bands rerun stages of one run's work/; with
+# split: (a work/ per part) not yet.
+if not SPLIT:
+
+    include: "workflow/rules/mitigation.smk"
+    include: "workflow/rules/uncertainty.smk"
