@@ -84,6 +84,7 @@ SHARED = {
     "--beta": (options.BETA_1_G, ["0", "1", "-inf", "nan"], ("-7", -7.0)),
     "--years": (None, ["0", "-1", "inf", "nan"], ("2.5", 2.5)),
     "--seed": (options.SEED, ["-1", str(2**32), "1.5", "seed"], (str(2**32 - 1), 2**32 - 1)),
+    "--tangent-curvature-1-m": (options.NON_NEGATIVE, ["-1e-4", "nan", "flat"], ("0", 0.0)),
     "--grid-crs": (options.CRS, ["EPSG:99999", "not a crs"], ("EPSG:26917", "EPSG:26917")),
     "--scan-crs": (options.CRS, ["EPSG:99999"], ("EPSG:28992", "EPSG:28992")),
     "--xy-crs": (options.CRS, ["+proj=nonsense"], ("EPSG:4326", "EPSG:4326")),
@@ -277,3 +278,20 @@ def test_cli_and_python_api_agree_on_tiles_and_workers():
         else:
             api_ok = True
         assert api_ok is cli_ok, (tile, workers)
+
+
+def test_tangent_curvature_default_is_the_stages_default():
+    """Both spellings on both commands, and the CLI default is the one the kernel and the stages use."""
+    import inspect
+
+    from hydrorisk_gis.kernels.operating import grade_and_cross_slope
+    from hydrorisk_gis.ops.operating import operating_conditions
+    from hydrorisk_gis.ops.potential import PotentialInputs
+
+    kernel = inspect.signature(grade_and_cross_slope).parameters["tangent_curvature_1_m"].default
+    assert inspect.signature(operating_conditions).parameters["tangent_curvature_1_m"].default == kernel
+    assert PotentialInputs.__dataclass_fields__["tangent_curvature_1_m"].default == kernel
+    for name in ("operating", "potential"):
+        param = _option(_command(name), "--tangent-curvature")
+        assert param is _option(_command(name), "--tangent-curvature-1-m")
+        assert param.default == kernel

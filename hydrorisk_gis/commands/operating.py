@@ -10,6 +10,8 @@ from pathlib import Path
 
 import click
 
+from hydrorisk_gis.commands import options
+
 
 @click.command(name="operating")
 @click.argument("network", type=click.Path(dir_okay=False), required=False)
@@ -41,8 +43,7 @@ import click
               help="Lane width where the data has none (m); overrides defaults.lane_width_m (3.6).")
 @click.option("--default-shoulder-width-m", type=float, default=None,
               help="Paved shoulder width where the data has none (m); overrides defaults.shoulder_width_m (1.2).")
-@click.option("--tangent-curvature-1-m", type=float, default=1e-4, show_default=True,
-              help="|curvature| below this (1/m) is a tangent, written as 0.")
+@options.tangent_curvature("tangent_curvature_1_m")
 @click.option("--curvature-window-m", type=float, default=30.0, show_default=True,
               help="Smoothing window of the curvature estimate along the centreline (m).")
 @click.option("--sample-spacing-m", type=float, default=1.0, show_default=True,

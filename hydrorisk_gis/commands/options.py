@@ -31,7 +31,8 @@ import click
 __all__ = [
     "Number", "Crs", "WORKERS", "TILE_SIZE", "BLOCK_ROWS", "POSITIVE", "NON_NEGATIVE", "COUNT", "SEED",
     "ALPHA_G", "BETA_1_G", "CRS", "VP_MODELS", "workers", "tile_size", "block_rows", "output", "json_summary",
-    "domain_mask", "scheduler", "memory_limit", "tile_cols", "alpha_g", "beta_1_g", "record_years", "seed", "vp_model", "crs",
+    "domain_mask", "tangent_curvature", "scheduler", "memory_limit", "tile_cols", "alpha_g", "beta_1_g",
+    "record_years", "seed", "vp_model", "crs",
 ]
 
 
@@ -217,6 +218,16 @@ domain_mask = click.option(
     "--mask", "mask", type=click.Path(dir_okay=False), default=None,
     help="Raster on the SURFACE grid: non-zero = inside the domain (e.g. pavement_mask.tif); "
          "outflow is free at its edge.")
+
+
+def tangent_curvature(name: str):
+    """``--tangent-curvature-1-m`` (also spelled ``--tangent-curvature``): the |curvature| (1/m, >= 0)
+    below which the road is a tangent, default 1e-4 (radius above 10 km), as
+    :func:`hydrorisk_gis.kernels.operating.grade_and_cross_slope`'s (kept equal by a test)."""
+    return click.option(
+        "--tangent-curvature-1-m", "--tangent-curvature", name, type=NON_NEGATIVE, default=1e-4, show_default=True,
+        help="|Curvature| (1/m, >= 0) below which the road is a tangent (1e-4: a radius above 10 km). operating "
+             "writes its curvature as 0; potential takes the tangent's adverse cross-slope.")
 
 
 def alpha_g(default: float, help: str):

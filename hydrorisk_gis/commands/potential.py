@@ -27,8 +27,7 @@ from hydrorisk_gis.ops.potential import (DEFAULT_FOOTPRINT_LENGTH_M, DEFAULT_FOO
               metavar="NAME:A_BRK_G", help="Operating scenario: a braking demand in g (the first is primary).")
 @options.vp_model("gallaway",
                   "Hydroplaning-speed model (pavdrn: FDOT practice, but its standard tire ignores the fleet's pressure and tread).")
-@click.option("--tangent-curvature", "tangent", type=float, default=1e-4, show_default=True,
-              help="|curvature| (1/m) below which a cell is on a tangent (adverse cross-slope rule).")
+@options.tangent_curvature("tangent")
 @click.option("--peak-slip-ratio", type=float, default=None,
               help="Peak slip speed / vehicle speed of the wet peak friction (default: the friction kernel's, "
                    "docs/model.md).")
