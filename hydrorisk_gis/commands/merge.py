@@ -23,7 +23,7 @@ from hydrorisk_gis.commands import options
               help="Units of the agency tables (package.units).")
 @click.option("--gpkg-raster-max-cells", type=options.COUNT, default=100_000_000, show_default=True,
               help="Largest region grid (cells) whose rasters the GeoPackage stores as raster tables.")
-@click.option("--region", default=None, help="Region name (project title, metadata).")
+@options.region
 def command(region_dir, plan_path, output, rasters_dir, tables_dir, rank_by, hotspot_on, units,
             gpkg_raster_max_cells, region):
     """Merge REGION_DIR/parts/<part>/ (each packaged) into OUTPUT: segments and hotspots each

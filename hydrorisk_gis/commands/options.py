@@ -31,7 +31,7 @@ import click
 __all__ = [
     "Number", "Crs", "WORKERS", "TILE_SIZE", "BLOCK_ROWS", "POSITIVE", "NON_NEGATIVE", "COUNT", "SEED",
     "ALPHA_G", "BETA_1_G", "CRS", "VP_MODELS", "workers", "tile_size", "block_rows", "output", "json_summary",
-    "domain_mask", "tangent_curvature", "scheduler", "memory_limit", "tile_cols", "alpha_g", "beta_1_g",
+    "domain_mask", "region", "tangent_curvature", "scheduler", "memory_limit", "tile_cols", "alpha_g", "beta_1_g",
     "record_years", "seed", "vp_model", "crs",
 ]
 
@@ -212,6 +212,9 @@ def json_summary(help: str):
     """``--json``: the JSON summary a stage writes beside its raster."""
     return click.option("--json", "json_path", required=True, type=click.Path(dir_okay=False), help=help)
 
+
+#: ``--region``: the name of a run (results/<region>/).
+region = click.option("--region", default=None, help="Region name (project title, metadata).")
 
 #: ``--mask``: the domain of a surface's solve.
 domain_mask = click.option(

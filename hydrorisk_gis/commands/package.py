@@ -59,7 +59,7 @@ def __getattr__(name):
               help="Units of segments.csv / hotspots.csv and the GeoPackage's segments_table / hotspots_table: "
                    "si (m, m², mm, km/h) or us (ft, ft², in, mph); mileposts stay in the network's own unit.")
 @click.option("--project-name", default="risk", show_default=True, help="Name of the QGIS project in the GeoPackage.")
-@click.option("--region", default=None, help="Region name (project title, metadata).")
+@options.region
 @click.option("--timestamp", default=None,
               help="Time stamped in the GeoPackage (last_change, style and project times, created_utc): ISO 8601 UTC "
                    "such as 2024-03-12T00:00:00Z, or @<seconds>. Default: $SOURCE_DATE_EPOCH, else the newest input "
