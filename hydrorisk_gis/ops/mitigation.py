@@ -478,7 +478,7 @@ def mitigation_figure(summary, table, path) -> None:
     ax = axes[0]
     if len(summary):
         ax.barh(summary["scenario"][::-1], summary["risk_removed_per_lane_km"][::-1], color="tab:green")
-    ax.set_xlabel("H_R removed per treated lane-km (probability per pass · lane-km / lane-km)")
+    ax.set_xlabel("H_R removed per treated lane-km (probability per pass)")
     ax.set_title("Mitigation scenarios, ranked")
     ax = axes[1]
     for name, group in table.groupby("scenario", sort=False) if len(table) else []:
