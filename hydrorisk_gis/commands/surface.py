@@ -144,7 +144,8 @@ def run_surface(*, dem_paths, scan_paths=(), scan_crs=None, scan_classes=None, s
     from hydrorisk_gis.io.dem import read_dem, read_raster_on_grid
     from hydrorisk_gis.io.pointcloud import read_scan_points
     from hydrorisk_gis.io.rasters import write_raster
-    from hydrorisk_gis.io.grid import grid_from_vector_extent, require_grid_fits_memory, working_grid
+    from hydrorisk_gis.io.grid import grid_from_vector_extent, working_grid
+    from hydrorisk_gis.io.job_resources import require_grid_fits_memory
     from hydrorisk_gis.ops.surface import fill_small_gaps, fuse, grid_points, measure_offset
     from hydrorisk_gis.ops.texture import mpd_from_points, rut_depth_raster
 

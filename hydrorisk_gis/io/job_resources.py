@@ -34,6 +34,12 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from hydrorisk_gis.errors import InvalidArgumentError
+
+if TYPE_CHECKING:
+    from hydrorisk_gis.io.rasters import GridSpec
 
 #: Safety factor over the measured envelope.
 MARGIN = 1.25
@@ -189,3 +195,44 @@ def workflow_mem_mb(config: dict, grid: GridSize, *, grid_for=None) -> dict[str,
         return job_mem_mb
 
     return {rule: for_rule(rule) for rule in RULE_MEMORY if rule != "wft_hybrid"}
+
+
+# --- the grid a stage is about to allocate -------------------------------------------------
+
+def physical_memory_mb() -> float | None:
+    """This machine's physical memory (MB, from ``sysconf``), or None where it cannot be read."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 1e6
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _human_mb(mb: float) -> str:
+    for unit, size in (("PB", 1e9), ("TB", 1e6), ("GB", 1e3)):
+        if mb >= size:
+            return f"{mb / size:.3g} {unit}"
+    return f"{mb:.0f} MB"
+
+
+def require_grid_fits_memory(grid: GridSpec, *, rule: str = "surface", memory_mb: float | None = None) -> int:
+    """Refuse, before any work, a grid whose *rule* would need more memory than the machine has.
+
+    The estimate is the workflow's own memory model (:func:`mem_mb`:
+    the peak RSS measured per grid cell, with its margin); *memory_mb* defaults to the
+    physical memory (:func:`physical_memory_mb`).  Returns the estimate (MB).
+
+    Raises
+    ------
+    InvalidArgumentError
+        The estimate exceeds the memory: the message gives the grid, the estimate, the
+        memory and what to change.
+    """
+    need = mem_mb(rule, grid=GridSize(grid.height, grid.width))
+    have = physical_memory_mb() if memory_mb is None else memory_mb
+    if have is not None and need > have:
+        raise InvalidArgumentError(
+            f"the working grid of {grid.width} x {grid.height} = {grid.width * grid.height:.3g} cells at "
+            f"{grid.resolution_m:g} m would need about {_human_mb(need)} of memory for the {rule} stage, more than "
+            f"this machine's {_human_mb(have)}; use a coarser --resolution-m (grid.resolution_m), a smaller "
+            "--bounds / network extent, or split the region (config split)")
+    return need
