@@ -15,9 +15,12 @@ The checks are click parameter types (:class:`Number`, :class:`Crs`): a bad valu
 refused while the command line is parsed, before any file is opened or written, as
 one line that names the option, shows the value and says what to give; exit status 2
 (:func:`hydrorisk_gis.cli.main` prints click's usage errors as one line).  Checks a
-Python caller of a lower layer also needs stay in that layer, once (the WFT options in
-:func:`hydrorisk_gis.ops.wft.options.validate_options`, a CRS in
-:func:`hydrorisk_gis.io.crs.parse_crs`, which :class:`Crs` calls).
+Python caller of a lower layer also needs stay in that layer, once: a value's range in
+:func:`hydrorisk_gis.errors.check_range` (the kernels', io's and ops' one check;
+``check_positive`` is a call of it), the WFT options in
+:func:`hydrorisk_gis.ops.wft.options.validate_options` (the same tile and worker bounds
+as here; a test keeps them equal), a CRS in :func:`hydrorisk_gis.io.crs.parse_crs`,
+which :class:`Crs` calls, the scheduler in ``ops.blocks.parse_scheduler``.
 
 This module imports click only: ``hydrorisk COMMAND --help`` stays fast.
 """
