@@ -9,9 +9,10 @@ and rasters (the package stage; the report figures are left out to keep the test
 2. run B in another copy: started, and its whole process group killed with SIGKILL one
    second after Snakemake starts the first ``wft`` job; what is on disk then holds no
    file that looks finished but is not (every GeoTIFF under ``results/`` opens and
-   reads in full; no ``risk.gpkg``); rerun with ``--rerun-incomplete`` to the end;
+   reads in full; no ``risk.gpkg``); ``--unlock`` (a killed Snakemake leaves its lock on
+   the folder), then rerun with ``--rerun-incomplete`` to the end;
 3. in B again, the package job forced (``--forcerun package``) and killed the same way
-   while it writes; no ``risk.gpkg`` remains; rerun with ``--rerun-incomplete``.
+   while it writes; no ``risk.gpkg`` remains; ``--unlock``, rerun with ``--rerun-incomplete``.
 
 Then B's outputs equal A's: the work rasters by content (pixels bit for bit, grid,
 bands, tags), the delivered Cloud-Optimized GeoTIFFs and the CSV tables byte for byte,
@@ -110,12 +111,14 @@ def runs(tmp_path_factory):
     _run_and_kill(b, "wft")
     _assert_nothing_looks_finished_but_is_not(b)
     assert not (b / TARGET).exists()
+    _run(b, "--unlock")  # a killed Snakemake leaves its lock on the folder (what a user does too)
     log = _run(b, "--rerun-incomplete")
     assert "rule wft:" in log or "localrule wft:" in log
 
     _run_and_kill(b, "package", "--forcerun", "package", delay_s=1.5)
     assert not (b / TARGET).exists(), "the package job finished before the kill: lower delay_s"
     _assert_nothing_looks_finished_but_is_not(b)
+    _run(b, "--unlock")
     log = _run(b, "--rerun-incomplete")
     assert "rule package:" in log or "localrule package:" in log
     return a / "results" / "demo", b / "results" / "demo"
