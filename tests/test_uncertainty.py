@@ -34,13 +34,13 @@ def eq8(pm, alpha, beta):
     return 1.0 if pm <= 0 else 1.0 / (1.0 + (pm / alpha) ** (-4 * alpha * beta))
 
 
-def _model(pm_by_vehicle, shares, alpha, beta, p_wft=None, upper=None, lower=None):
+def _model(pm_by_vehicle, shares, alpha, beta, p_wft=None, upper=None, lower=None, film=None):
     """One section of len(pm) cells; pm_by_vehicle (V, W, N); one speed node."""
     pm = np.asarray(pm_by_vehicle, dtype=float)[:, :, None, :]  # (V, W, J=1, N)
     n = pm.shape[-1]
     p = np.ones((pm.shape[1], n)) if p_wft is None else np.asarray(p_wft, float)
     acc = model_from_cells(np.zeros(n, dtype=np.int64), pm, np.array([1.0]), p, shares=shares, alpha=alpha,
-                           beta=beta, n_sections=1, p_wft_upper=upper, p_wft_lower=lower)
+                           beta=beta, n_sections=1, p_wft_upper=upper, p_wft_lower=lower, film=film)
     return finish_model(acc, np.array([float(n)]), shares=shares, alpha=alpha, beta=beta)
 
 
@@ -78,7 +78,9 @@ def test_rain_bounds_are_the_brute_force_sum_with_the_bound_probabilities():
     p_up = np.stack([np.full(n, 0.86), np.full(n, 0.11), np.full(n, 0.03)])
     p_lo = np.stack([np.full(n, 0.93), np.full(n, 0.06), np.full(n, 0.01)])
     shares, alpha, beta = np.array([0.7, 0.3]), np.array([0.2, 0.25]), np.array([-5.0, -4.0])
-    model = _model(pm, shares, alpha, beta, p_mean, p_up, p_lo)
+    film = np.zeros((3, n), dtype=bool)
+    film[2, ::3] = True  # the heavy class lifts the tire on a third of the cells
+    model = _model(pm, shares, alpha, beta, p_mean, p_up, p_lo, film=film)
 
     def brute(p):
         return sum(shares[v] * np.mean(np.sum([p[w] * np.array([eq8(x, alpha[v], beta[v]) for x in pm[v, w]])
@@ -86,6 +88,7 @@ def test_rain_bounds_are_the_brute_force_sum_with_the_bound_probabilities():
 
     for t, p in ((0.0, p_mean), (1.0, p_up), (-1.0, p_lo)):
         assert model.hr_mean(t=t)[0] == pytest.approx(brute(p), rel=1e-5)
+        assert model.hr_mean(t=t, part="film")[0] == pytest.approx(brute(np.where(film, p, 0.0)), rel=1e-5)
     assert model.hr_mean(t=0.5)[0] == pytest.approx(0.5 * (brute(p_mean) + brute(p_up)), rel=1e-5)
 
 
@@ -181,6 +184,13 @@ def test_bands_bracket_the_deterministic_run_and_are_seeded(tmp_path):
 
     summary = json.loads((tmp_path / "u0.json").read_text())
     assert summary["binning_check_max_rel_error_vs_risk_tif"] < 1e-4
+    with rasterio.open(work / "risk.tif") as src:
+        film = src.read(list(src.descriptions).index("hydroplaning_risk_film") + 1)
+    for _, r in table.iterrows():
+        det = film[seg == r["segment_id"]].mean()
+        assert r["hr_film_mean"] == pytest.approx(det, rel=1e-5, abs=1e-12)
+        assert r["hr_film_p5"] <= det * (1 + 1e-5) and det <= r["hr_film_p95"] * (1 + 1e-5)
+    assert table["hr_film_mean"].max() > 0 and sorted(table["film_rank"]) == [1, 2, 3, 4]
     assert summary["inputs"]["rainfall_frequency"]["t_max"] == 1.5
     assert gpd.read_file(tmp_path / "u0.gpkg", layer="uncertainty").crs == CRS_UTM
     assert (tmp_path / "u.png").stat().st_size > 0

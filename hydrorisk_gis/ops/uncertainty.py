@@ -134,15 +134,21 @@ class SectionRiskModel:
     def has_rain_bounds(self) -> bool:
         return "upper_pos" in self.tables[0]
 
-    def hr_mean(self, *, alpha_factor: float = 1.0, beta_factor: float = 1.0, shares=None, t: float = 0.0):
-        """hr_mean per section (probability per pass) for one set of inputs."""
+    @property
+    def has_film(self) -> bool:
+        return "mean_film" in self.tables[0]
+
+    def hr_mean(self, *, alpha_factor: float = 1.0, beta_factor: float = 1.0, shares=None, t: float = 0.0,
+                part: str = "total"):
+        """hr_mean per section (probability per pass) for one set of inputs; *part* total or film."""
         shares = self.shares if shares is None else np.asarray(shares, dtype=float)
+        suffix = _part_suffix(part)
         out = np.zeros(self.n_sections)
         for v, tab in enumerate(self.tables):
             a, b = self.alpha[v] * alpha_factor, self.beta[v] * beta_factor
 
             def e(name):
-                return tab[name].expected_exposures(a, b)
+                return tab[name + suffix].expected_exposures(a, b)
 
             value = e("mean")
             if t > 0 and self.has_rain_bounds:
@@ -153,8 +159,14 @@ class SectionRiskModel:
         return out
 
 
+def _part_suffix(part: str) -> str:
+    if part not in ("total", "film"):
+        raise InvalidArgumentError(f"part must be 'total' or 'film', got {part!r}")
+    return "" if part == "total" else "_film"
+
+
 def model_from_cells(section_of_cell, pm_nodes, node_weights, p_wft, *, shares, alpha, beta, n_sections,
-                     p_wft_upper=None, p_wft_lower=None, accumulators=None):
+                     p_wft_upper=None, p_wft_lower=None, film=None, accumulators=None):
     """Add one block of cells to the accumulators (or start them); returns the accumulators.
 
     Parameters
@@ -164,6 +176,8 @@ def model_from_cells(section_of_cell, pm_nodes, node_weights, p_wft, *, shares, 
     node_weights : array (J,)          weights of the speed nodes (sum 1)
     p_wft : array (W, N)               P(W|S) per class and cell (sum 1 over W)
     p_wft_upper, p_wft_lower : arrays (W, N), optional   the same from the rain bounds
+    film : bool array (W, N), optional   the (class, cell) pairs whose film lifts the tire (mechanism 2):
+        also keeps the film part of H_R (tables ``<name>_film``)
     """
     from hydrorisk_gis.ops.calibrate import MomentAccumulator
 
@@ -173,6 +187,8 @@ def model_from_cells(section_of_cell, pm_nodes, node_weights, p_wft, *, shares, 
         du, dl = p_wft_upper - p_wft, p_wft_lower - p_wft
         weights.update(upper_pos=np.maximum(du, 0), upper_neg=np.maximum(-du, 0),
                        lower_pos=np.maximum(dl, 0), lower_neg=np.maximum(-dl, 0))
+    if film is not None:
+        weights.update({f"{name}_film": np.where(film, w, 0.0) for name, w in list(weights.items())})
     if accumulators is None:
         accumulators = [{k: MomentAccumulator(n_sections) for k in weights} for _ in range(n_v)]
     rows = np.broadcast_to(section_of_cell, pm_nodes.shape[1:])
@@ -259,7 +275,7 @@ def model_from_run(run_dir, *, rain_upper=None, rain_lower=None, block_rows: int
             acc = model_from_cells(rows[keep], res["pm_nodes_g"][0], res["node_weights"], pws[0], shares=shares,
                                    alpha=alpha, beta=beta, n_sections=len(segments),
                                    p_wft_upper=pws[1] if bounds else None, p_wft_lower=pws[2] if bounds else None,
-                                   accumulators=acc)
+                                   film=res["mechanism"] == 2, accumulators=acc)
             cells += np.bincount(rows[keep], minlength=len(segments))
     finally:
         for s in srcs:
@@ -290,7 +306,7 @@ def sample_inputs(spec: UncertaintySpec, shares, *, rain: bool, alpha_log_sd=Non
     return {"alpha_factor": np.exp(sa * z_alpha), "beta_factor": np.exp(sb * z_beta), "shares": fleet, "t": t}
 
 
-def monte_carlo(model: SectionRiskModel, samples: dict, *, chunk: int = 256) -> np.ndarray:
+def monte_carlo(model: SectionRiskModel, samples: dict, *, chunk: int = 256, part: str = "total") -> np.ndarray:
     """hr_mean per draw and section (draws × sections), Eq. 8 evaluated for a chunk of draws at once.
 
     The same sums as :meth:`SectionRiskModel.hr_mean` (which the tests compare), with the
@@ -298,6 +314,7 @@ def monte_carlo(model: SectionRiskModel, samples: dict, *, chunk: int = 256) -> 
     """
     from hydrorisk_gis.ops.calibrate import hydroplaning_potential_log_derivatives
 
+    suffix = _part_suffix(part)
     n = samples["t"].size
     out = np.zeros((n, model.n_sections))
     t_all = samples["t"]
@@ -315,6 +332,7 @@ def monte_carlo(model: SectionRiskModel, samples: dict, *, chunk: int = 256) -> 
             h, d1, d2 = hydroplaning_potential_log_derivatives(centres, alpha=alpha[None, :], beta=beta[None, :])
 
             def e(name):
+                name = name + suffix
                 m0, m1, m2 = moments[name]
                 value = m0 @ h + m1 @ d1 + 0.5 * (m2 @ d2) + tab[name].passes_nonpositive[:, None]
                 return np.maximum(value, 0.0)  # (sections, draws)
@@ -381,40 +399,61 @@ def uncertainty_run(run_dir, *, spec: UncertaintySpec, output, json_path, csv_pa
     t_model = time.perf_counter() - t0
     samples = sample_inputs(spec, model.shares, rain=model.has_rain_bounds, alpha_log_sd=sds["alpha"]["log_sd"],
                             beta_log_sd=sds["beta"]["log_sd"])
-    draws = monte_carlo(model, samples)
-    nominal = model.hr_mean()
-    # the deterministic hr_mean from risk.tif (the risk stage's own numbers; the segments' hr_mean)
+    draws = {part: monte_carlo(model, samples, part=part) for part in ("total", "film")}
+    # the deterministic hr_mean from risk.tif (the risk stage's own numbers; the segments' hr_mean, hr_film_mean)
     paths = run_paths(run_dir)
-    with rasterio.open(paths["risk"]) as risk, rasterio.open(paths["operating"]) as op:
-        hr = _band_rows(risk, "hydroplaning_risk", 0, risk.height, paths["risk"])
-        sid = _band_rows(op, "segment_id", 0, op.height, paths["operating"])
-    ok = np.isfinite(hr) & np.isfinite(sid) & (sid >= 0)
     seg_ids = segments["segment_id"].to_numpy(np.int64)
-    n_ids = int(max(seg_ids.max(), np.nanmax(sid[ok]) if ok.any() else 0)) + 1
-    count = np.bincount(sid[ok].astype(np.int64), minlength=n_ids)
-    total = np.bincount(sid[ok].astype(np.int64), hr[ok], minlength=n_ids)
-    det = np.where(count[seg_ids] > 0, total[seg_ids] / np.maximum(count[seg_ids], 1), np.nan)
-    valid = (cells > 0) & np.isfinite(det)
-    stats = summarise(draws, det, top_n=spec.top_n, valid=valid)
-    check = float(np.nanmax(np.abs(nominal[valid] - det[valid]) / np.maximum(det[valid], 1e-12))) if valid.any() else 0
+    det, check = {}, {}
+    with rasterio.open(paths["risk"]) as risk, rasterio.open(paths["operating"]) as op:
+        sid = _band_rows(op, "segment_id", 0, op.height, paths["operating"])
+        for part, band in (("total", "hydroplaning_risk"), ("film", "hydroplaning_risk_film")):
+            hr = _band_rows(risk, band, 0, risk.height, paths["risk"])
+            ok = np.isfinite(hr) & np.isfinite(sid) & (sid >= 0)
+            n_ids = int(max(seg_ids.max(), np.nanmax(sid[ok]) if ok.any() else 0)) + 1
+            count = np.bincount(sid[ok].astype(np.int64), minlength=n_ids)
+            total = np.bincount(sid[ok].astype(np.int64), hr[ok], minlength=n_ids)
+            det[part] = np.where(count[seg_ids] > 0, total[seg_ids] / np.maximum(count[seg_ids], 1), np.nan)
+    valid = (cells > 0) & np.isfinite(det["total"]) & np.isfinite(det["film"])
+    stats = {part: summarise(draws[part], det[part], top_n=spec.top_n, valid=valid) for part in draws}
+    for part in draws:
+        nominal = model.hr_mean(part=part)[valid]
+        ref = det[part][valid]
+        # relative to the section's total H_R (the film part is often 0)
+        check[part] = float(np.max(np.abs(nominal - ref) / np.maximum(det["total"][valid], 1e-12))) if valid.any() else 0.0
 
     keys = [c for c in ("segment_id", "road_id", "direction", "lane_index", "station_from_m", "station_to_m")
             if c in segments.columns]
     table = segments[keys + ["geometry"]].copy()
-    table["hr_mean"] = det
-    for k in ("hr_p5", "hr_p50", "hr_p95", "hr_mc_mean"):
-        table[k] = stats[k]
-    table["rank"] = pd.array(np.where(valid, stats["rank"], 0), dtype="Int64")
-    table.loc[~valid, "rank"] = pd.NA
-    table["top_share"] = stats["top_share"]
-    table["rank_p5"], table["rank_p95"] = stats["rank_p5"], stats["rank_p95"]
+    for part, prefix in (("total", "hr_"), ("film", "hr_film_")):
+        st = stats[part]
+        table[f"{prefix}mean"] = det[part]
+        for k in ("p5", "p50", "p95", "mc_mean"):
+            table[f"{prefix}{k}"] = st[f"hr_{k}"]
+        rank_col = "rank" if part == "total" else "film_rank"
+        share_col = "top_share" if part == "total" else "film_top_share"
+        table[rank_col] = pd.array(np.where(valid, st["rank"], 0), dtype="Int64")
+        table.loc[~valid, rank_col] = pd.NA
+        table[share_col] = st["top_share"]
+        table[f"{rank_col}_p5"], table[f"{rank_col}_p95"] = st["rank_p5"], st["rank_p95"]
     table = table[valid].sort_values("rank").reset_index(drop=True)
     with atomic_output(output) as tmp:
         pyogrio.write_dataframe(table, tmp, layer="uncertainty", driver="GPKG")
     if csv_path:
         with atomic_output(csv_path) as tmp:
             table.drop(columns="geometry").to_csv(tmp, index=False, float_format="%.6g")
-    top = table[table["rank"] <= spec.top_n]
+    def network(part):
+        means = draws[part][:, valid].mean(axis=1)
+        return {"deterministic": float(np.nanmean(det[part][valid])), "p5": float(np.percentile(means, 5)),
+                "p50": float(np.percentile(means, 50)), "p95": float(np.percentile(means, 95))}
+
+    def top(part):
+        rank, share, prefix = (("rank", "top_share", "hr_") if part == "total"
+                               else ("film_rank", "film_top_share", "hr_film_"))
+        rows = table[table[rank] <= spec.top_n].sort_values(rank)
+        return [{"segment_id": int(r["segment_id"]), "rank": int(r[rank]), "hr_mean": float(r[f"{prefix}mean"]),
+                 "hr_p5": float(r[f"{prefix}p5"]), "hr_p95": float(r[f"{prefix}p95"]), "top_share": float(r[share])}
+                for _, r in rows.iterrows()]
+
     summary = {
         "scheme": "Monte Carlo over the risk stage on binned PM (docs/uncertainty.md)",
         "draws": spec.draws, "seed": spec.seed, "top_n": spec.top_n, "scenario": meta["scenario"],
@@ -427,15 +466,13 @@ def uncertainty_run(run_dir, *, spec: UncertaintySpec, output, json_path, csv_pa
                                    if model.has_rain_bounds else "not sampled (no bound rasters)"),
             "not_sampled": ["Manning n", "texture (MPD)"],
         },
-        "binning_check_max_rel_error_vs_risk_tif": check,
+        "binning_check_max_rel_error_vs_risk_tif": max(check.values()),
+        "binning_check_by_part": check,
         "sections": int(valid.sum()),
-        "hr_mean_network": {"deterministic": float(np.nanmean(det[valid])),
-                            "p5": float(np.percentile(draws[:, valid].mean(axis=1), 5)),
-                            "p50": float(np.percentile(draws[:, valid].mean(axis=1), 50)),
-                            "p95": float(np.percentile(draws[:, valid].mean(axis=1), 95))},
-        "top": [{"segment_id": int(r.segment_id), "rank": int(r.rank), "hr_mean": float(r.hr_mean),
-                 "hr_p5": float(r.hr_p5), "hr_p95": float(r.hr_p95), "top_share": float(r.top_share)}
-                for r in top.itertuples()],
+        "hr_mean_network": network("total"),
+        "hr_film_mean_network": network("film"),
+        "top": top("total"),
+        "top_film": top("film"),
         "seconds": {"model": t_model, "total": time.perf_counter() - t0},
     }
     write_json(json_path, summary)
@@ -468,12 +505,18 @@ def uncertainty_figure(table, summary, path) -> None:
     ax.set_title(f"H_R and its 5-95 % band over {summary['draws']} draws")
     ax.legend(fontsize=7)
     ax = axes[1]
-    top = table[table["rank"] <= summary["top_n"]].sort_values("rank")
-    ax.barh([f"#{int(r)} seg {int(s)}" for r, s in zip(top["rank"], top["segment_id"])][::-1],
-            top["top_share"].to_numpy()[::-1], color="tab:purple")
+    total = {t["segment_id"]: t["top_share"] for t in summary["top"]}
+    film = summary["top_film"]
+    labels = [f"#{t['rank']} seg {t['segment_id']}" for t in film][::-1]
+    y = np.arange(len(film))
+    ax.barh(y + 0.2, [t["top_share"] for t in film][::-1], height=0.4, color="tab:purple", label="film part")
+    ax.barh(y - 0.2, [total.get(t["segment_id"], float("nan")) for t in film][::-1], height=0.4, color="0.6",
+            label="total (if in its top)")
+    ax.set_yticks(y, labels)
     ax.set_xlim(0, 1)
     ax.set_xlabel(f"share of draws in the top {summary['top_n']}")
-    ax.set_title("Hotspot rank stability")
+    ax.set_title("Rank stability of the film hotspots")
+    ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=110)
