@@ -40,6 +40,8 @@ MAP_FILE = "map.html"
 #: Defaults of ``report.map_max_cells`` and ``report.map_max_segments`` (workflow/schemas/config.schema.yaml).
 DEFAULT_MAP_MAX_CELLS = 1_048_576
 DEFAULT_MAP_MAX_SEGMENTS = 20_000
+#: GDAL block cache while the report reads (MB): enough for a row block of every band read at once.
+GDAL_CACHE_MB = 256
 
 
 def heaviest_class(rain_classes: list[dict]) -> dict:
@@ -99,6 +101,16 @@ def build_report(work: str | os.PathLike, *, gpkg: str | os.PathLike, outdir: st
         ``parts_mean``, ``parameters`` (:class:`~hydrorisk_gis.report.params.RunParameters`)
         and ``data`` (per figure, the data drawn).
     """
+    import rasterio
+
+    # GDAL's block cache (default 5 % of the RAM) would keep every decoded block of the stage
+    # rasters: about 1.2 GB of potential.tif at 4.3 M cells; the report reads each block once
+    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+        return _build_report(work, gpkg=gpkg, outdir=outdir, worst_cells=worst_cells, map_max_cells=map_max_cells,
+                             map_max_segments=map_max_segments, region=region, html_map=html_map)
+
+
+def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_segments, region, html_map) -> dict:
     import pyogrio
 
     from hydrorisk_gis.errors import DataFileError

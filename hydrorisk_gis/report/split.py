@@ -8,23 +8,69 @@ for the run's primary scenario (risk.tif's tag) and fleet shares (fleet.json).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from hydrorisk_gis.report.common import MECHANISM_LABELS, mechanism_colours, new_figure, save_png
 
+#: Values (of all bands) read per row block: 2**23 float64 values, 64 MiB, whatever the grid's width.
+_BLOCK_VALUES = 1 << 23
+
+
+def block_windows(src, n_bands: int, block_values: int = _BLOCK_VALUES):
+    """Windows over *src* that follow its blocks and hold at most about *block_values* values of *n_bands* bands.
+
+    Tiled files: rows of one block row, a whole number of tiles across; striped files:
+    a whole number of strips, split across when one strip of *n_bands* bands is larger.
+    Every cell is in exactly one window, and a block is decoded once however the bands
+    are interleaved.
+    """
+    from rasterio.windows import Window
+
+    bh, bw = src.block_shapes[0]
+    height, width = src.height, src.width
+    per_cell = max(1, int(n_bands))
+    if bw < width:  # tiled
+        rows, cols = bh, bw * max(1, block_values // (bh * bw * per_cell))
+    else:
+        rows = bh * max(1, block_values // (bh * width * per_cell))
+        cols = width if bh * width * per_cell <= block_values else max(1, block_values // (bh * per_cell))
+    for r0 in range(0, height, rows):
+        for c0 in range(0, width, cols):
+            yield Window(c0, r0, min(cols, width - c0), min(rows, height - r0))
+
+
+def _cache_mb(driver, other, n_bands: int, block_values: int) -> int:
+    """GDAL cache (MB, at least 256) for :func:`block_windows` over *driver* while *other* is read on the same windows.
+
+    It holds the blocks of *driver* one window touches (a strip of all its bands, or the
+    tiles of the window) and one block row of *other*, whose blocks several windows share.
+    """
+    bh, bw = driver.block_shapes[0]
+    size = np.dtype(driver.dtypes[0]).itemsize
+    if bw < driver.width:
+        cols = min(driver.width, bw * max(1, block_values // (bh * bw * max(1, n_bands))))
+        need = bh * cols * driver.count * size
+    else:
+        need = bh * driver.width * driver.count * size
+    obh, _ = other.block_shapes[0]
+    need += obh * other.width * other.count * np.dtype(other.dtypes[0]).itemsize
+    return max(256, int(math.ceil(1.25 * need / 2 ** 20)))
+
 
 def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str, float], *, scenario: str,
-                          block_rows: int = 256) -> dict:
+                          block_values: int = _BLOCK_VALUES) -> dict:
     """Mean over the pavement of each WFT class's part of H_R, by mechanism (Eq. 14 terms).
 
-    Reads, in row blocks, the H_P bands of *scenario* (``hp__<s>__<v>__<w>``) and the
+    Reads, in windows along the file's blocks (:func:`block_windows`, about *block_values*
+    values each), the H_P bands of *scenario* (``hp__<s>__<v>__<w>``) and the
     mechanism bands (``mechanism__<w>``, 0 dry / 1 wet grip / 2 film, DESIGN §5) of
     ``potential.tif``, P(W|S) (``p_<w>``) of ``rain_classes.tif`` and the fleet shares
     P(V) *shares* (``{class: share}``, the run's fleet.json), and sums H_P·P(V)·P(W|S)
-    per class and mechanism with :func:`hydrorisk_gis.ops.aggregate.wft_class_split`.  Cells count where every
-    H_P and P(W|S) is finite (as in the risk stage).
+    per class and mechanism with :func:`hydrorisk_gis.ops.aggregate.wft_class_split`.
+    Cells count where every H_P and P(W|S) is finite (as in the risk stage).
 
     Returns
     -------
@@ -36,8 +82,6 @@ def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str,
     import json
 
     import rasterio
-    from rasterio.windows import Window
-
     from hydrorisk_gis.io.rasters import open_raster
     from hydrorisk_gis.ops.aggregate import wft_class_split
 
@@ -71,9 +115,10 @@ def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str,
         return {"missing": f"'{rain_classes}' lacks a band p_<class> for the WFT classes {classes}"}
     sums = np.zeros((len(classes), 3))
     n_cells = 0
-    with rasterio.open(potential) as psrc, rasterio.open(rain_classes) as rsrc:
-        for r0 in range(0, psrc.height, block_rows):
-            win = Window(0, r0, psrc.width, min(block_rows, psrc.height - r0))
+    n_read = len(hp_bands) + len(mech_bands) + len(classes)
+    with rasterio.open(potential) as psrc, rasterio.open(rain_classes) as rsrc, \
+            rasterio.Env(GDAL_CACHEMAX=_cache_mb(psrc, rsrc, n_read, block_values)):
+        for win in block_windows(psrc, n_read, block_values):
             hp = psrc.read([pnames.index(b) + 1 for b in hp_bands], window=win).astype(np.float64)
             hp = hp.reshape(len(vehicles), len(classes), -1)
             mech = np.stack([psrc.read(pnames.index(b) + 1, window=win).ravel() if b in pnames
