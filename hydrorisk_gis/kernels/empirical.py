@@ -40,9 +40,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydrorisk_gis.errors import InvalidArgumentError
+from hydrorisk_gis.errors import InvalidArgumentError, check_range
 from hydrorisk_gis.kernels import units
-from hydrorisk_gis.kernels.units import _check_range
 
 __all__ = ["empirical_wft", "EMPIRICAL_WFT_MODELS"]
 
@@ -90,14 +89,14 @@ def empirical_wft(model, *, length_m, slope, intensity_mm_h, txd_mm, mannings_n=
         raise InvalidArgumentError(
             f"model must be one of {', '.join(repr(m) for m in EMPIRICAL_WFT_MODELS)}, got "
             f"{model!r}; pick one of those empirical WFT models")
-    length = _check_range("length_m", length_m, lower=0.0, allow_nan=True,
+    length = check_range("length_m", length_m, lower=0.0, allow_nan=True,
                           hint="flow-path length in metres")
-    slope_arr = _check_range("slope", slope, lower=0.0, lower_inclusive=False, allow_nan=True,
+    slope_arr = check_range("slope", slope, lower=0.0, lower_inclusive=False, allow_nan=True,
                              hint="flow-path slope as a fraction (0.02 = 2 %); bound it "
                                   "below by min_slope")
-    intensity = _check_range("intensity_mm_h", intensity_mm_h, lower=0.0, allow_nan=True,
+    intensity = check_range("intensity_mm_h", intensity_mm_h, lower=0.0, allow_nan=True,
                              hint="rain intensity in mm/h")
-    txd = _check_range("txd_mm", txd_mm, lower=0.0, allow_nan=True,
+    txd = check_range("txd_mm", txd_mm, lower=0.0, allow_nan=True,
                        hint="texture depth in mm (ETD = 0.2 + 0.8·MPD)")
 
     if model == "gallaway":
@@ -113,7 +112,7 @@ def empirical_wft(model, *, length_m, slope, intensity_mm_h, txd_mm, mannings_n=
             raise InvalidArgumentError(
                 "mannings_n is required for model 'pavdrn'; pass the surface's Manning n "
                 "(e.g. 0.015 dense asphalt, FDOT 0.031-0.036)")
-        n = _check_range("mannings_n", mannings_n, lower=0.0, lower_inclusive=False,
+        n = check_range("mannings_n", mannings_n, lower=0.0, lower_inclusive=False,
                          allow_nan=True, hint="Manning n of the pavement, e.g. 0.015")
         wft = (n * length * intensity / (PAVDRN_CONSTANT * np.sqrt(slope_arr))) ** 0.6 - txd
     wft = np.where(np.isnan(wft), np.nan, np.maximum(wft, 0.0))

@@ -57,8 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hydrorisk_gis.errors import ConfigError, DataFileError, InvalidArgumentError, OutOfTableRangeError
-from hydrorisk_gis.kernels.units import _check_range
+from hydrorisk_gis.errors import ConfigError, DataFileError, InvalidArgumentError, OutOfTableRangeError, check_range
 
 __all__ = ["effective_friction", "wet_peak_friction", "friction_mechanism", "MECHANISMS",
            "ifi_speed_constant_kmh", "ifi_friction", "FrictionTable",
@@ -80,7 +79,7 @@ WET_GRIP_MAX_MM = 0.5
 
 def ifi_speed_constant_kmh(mpd_mm):
     """IFI speed constant Sp = 14.2 + 89.7 · MPD (km/h; MPD in mm), ASTM E1960 / PIARC."""
-    mpd = _check_range("mpd_mm", mpd_mm, lower=0.0, allow_nan=True,
+    mpd = check_range("mpd_mm", mpd_mm, lower=0.0, allow_nan=True,
                        hint="mean profile depth (ISO 13473-1) in mm, e.g. 0.5-1.5")
     return 14.2 + 89.7 * mpd
 
@@ -102,22 +101,22 @@ def ifi_friction(speed_kmh, *, f60, mpd_mm):
     mpd_mm : array_like, keyword-only
         Mean profile depth (mm), >= 0.
     """
-    speed = _check_range("speed_kmh", speed_kmh, lower=0.0, allow_nan=True,
+    speed = check_range("speed_kmh", speed_kmh, lower=0.0, allow_nan=True,
                          hint="vehicle speed in km/h")
-    f60 = _check_range("f60", f60, lower=0.0, allow_nan=True,
+    f60 = check_range("f60", f60, lower=0.0, allow_nan=True,
                        hint="IFI friction number F60, typically 0.1-0.5")
     sp = ifi_speed_constant_kmh(mpd_mm)
     return f60 * np.exp((60.0 - speed) / sp)
 
 
 def _check_slip(peak_slip_ratio):
-    return _check_range("peak_slip_ratio", peak_slip_ratio, lower=0.0, lower_inclusive=False,
+    return check_range("peak_slip_ratio", peak_slip_ratio, lower=0.0, lower_inclusive=False,
                         upper=1.0, hint="slip speed / vehicle speed at peak friction, "
                         "0.1-0.2 for passenger tires (default 0.15); 1 = locked wheel")
 
 
 def _check_wet_grip_max(wet_grip_max_mm):
-    return _check_range("wet_grip_max_mm", wet_grip_max_mm, lower=0.0,
+    return check_range("wet_grip_max_mm", wet_grip_max_mm, lower=0.0,
                         hint="largest film above the texture (mm) treated as wet grip, "
                         "default 0.5 (the seed's wet-grip range)")
 
@@ -153,9 +152,9 @@ def wet_peak_friction(speed_kmh, *, f60, mpd_mm, mu_dry, peak_slip_ratio=PEAK_SL
     ndarray or float
         Peak wet friction (-), broadcast shape of the inputs.
     """
-    speed = _check_range("speed_kmh", speed_kmh, lower=0.0, allow_nan=True,
+    speed = check_range("speed_kmh", speed_kmh, lower=0.0, allow_nan=True,
                          hint="vehicle speed in km/h")
-    mu_dry = _check_range("mu_dry", mu_dry, lower=0.0, allow_nan=True,
+    mu_dry = check_range("mu_dry", mu_dry, lower=0.0, allow_nan=True,
                           hint="dry friction, typically 0.7-0.9")
     slip = _check_slip(peak_slip_ratio)
     mu = np.minimum(mu_dry, ifi_friction(slip * speed, f60=f60, mpd_mm=mpd_mm))
@@ -184,7 +183,7 @@ def friction_mechanism(wft_mm, *, raining, wet_grip_max_mm=WET_GRIP_MAX_MM):
     ndarray of int8, or int
         The codes, broadcast shape of the inputs (a Python int for scalar inputs).
     """
-    wft = _check_range("wft_mm", wft_mm, lower=0.0, allow_nan=True,
+    wft = check_range("wft_mm", wft_mm, lower=0.0, allow_nan=True,
                        hint="water film thickness above the texture in mm (0 = no film)")
     limit = _check_wet_grip_max(wet_grip_max_mm)
     wet = np.asarray(raining, dtype=bool)
@@ -244,15 +243,15 @@ def effective_friction(speed_kmh, wft_mm, *, f60, mpd_mm, mu_dry, v_p_kmh, eta=1
     ndarray or float
         Effective friction (-), broadcast shape of the inputs.
     """
-    speed = _check_range("speed_kmh", speed_kmh, lower=0.0, allow_nan=True,
+    speed = check_range("speed_kmh", speed_kmh, lower=0.0, allow_nan=True,
                          hint="vehicle speed in km/h")
-    wft = _check_range("wft_mm", wft_mm, lower=0.0, allow_nan=True,
+    wft = check_range("wft_mm", wft_mm, lower=0.0, allow_nan=True,
                        hint="water film thickness above the texture in mm (0 = no film)")
-    mu_dry = _check_range("mu_dry", mu_dry, lower=0.0, allow_nan=True,
+    mu_dry = check_range("mu_dry", mu_dry, lower=0.0, allow_nan=True,
                           hint="dry friction, typically 0.7-0.9")
-    v_p = _check_range("v_p_kmh", v_p_kmh, lower=0.0, lower_inclusive=False, upper=np.inf,
+    v_p = check_range("v_p_kmh", v_p_kmh, lower=0.0, lower_inclusive=False, upper=np.inf,
                        allow_nan=True, hint="hydroplaning speed in km/h (inf for none)")
-    eta = _check_range("eta", eta, lower=0.0, hint="vehicle factor, 1 = tire friction as is")
+    eta = check_range("eta", eta, lower=0.0, hint="vehicle factor, 1 = tire friction as is")
     with np.errstate(invalid="ignore"):
         raining = np.asarray(surface_wet, dtype=bool) | (wft > 0)
     mechanism = friction_mechanism(wft, raining=raining, wet_grip_max_mm=wet_grip_max_mm)
@@ -294,7 +293,7 @@ class FrictionTable:
         self.mu_y_table = self._values("mu_y", mu_y, shape)
 
     def _axis(self, label, values):
-        arr = _check_range(label, values, hint=f"{self.name}: give finite grid values")
+        arr = check_range(label, values, hint=f"{self.name}: give finite grid values")
         if arr.ndim != 1 or arr.size < 2:
             raise InvalidArgumentError(
                 f"{self.name}: {label} must be a 1-D list of at least 2 values, got shape "
@@ -307,7 +306,7 @@ class FrictionTable:
         return arr
 
     def _values(self, label, values, shape):
-        arr = _check_range(label, values, lower=0.0,
+        arr = check_range(label, values, lower=0.0,
                            hint=f"{self.name}: friction values must be finite and >= 0")
         if arr.shape != shape:
             raise InvalidArgumentError(

@@ -33,7 +33,7 @@ import threading
 
 import numpy as np
 
-from hydrorisk_gis.kernels.units import _check_range
+from hydrorisk_gis.errors import check_range
 
 __all__ = ["performance_margin", "distance_to_ellipse"]
 
@@ -253,17 +253,17 @@ def performance_margin(a_brk, a_y, *, mu_x, mu_y, tan_grade, tan_cross):
     end to end with the argument checks; ~12 million points/s wall-clock on two
     threads on a quiet machine.  See docs/model.md.
     """
-    mu_x = _check_range("mu_x", mu_x, lower=0.0, allow_nan=True,
+    mu_x = check_range("mu_x", mu_x, lower=0.0, allow_nan=True,
                         hint="effective friction is a non-negative ratio (e.g. 0.3-0.9)")
-    mu_y = _check_range("mu_y", mu_y, lower=0.0, allow_nan=True,
+    mu_y = check_range("mu_y", mu_y, lower=0.0, allow_nan=True,
                         hint="effective friction is a non-negative ratio (e.g. 0.3-0.9)")
-    tan_grade = _check_range("tan_grade", tan_grade, allow_nan=True,
+    tan_grade = check_range("tan_grade", tan_grade, allow_nan=True,
                              hint="pass the grade as a finite tangent (rise/run)")
-    tan_cross = _check_range("tan_cross", tan_cross, allow_nan=True,
+    tan_cross = check_range("tan_cross", tan_cross, allow_nan=True,
                              hint="pass the cross-slope as a finite tangent (rise/run)")
-    a_brk = _check_range("a_brk", a_brk, allow_nan=True,
+    a_brk = check_range("a_brk", a_brk, allow_nan=True,
                          hint="pass the required deceleration in g as a finite number")
-    a_y = _check_range("a_y", a_y, allow_nan=True,
+    a_y = check_range("a_y", a_y, allow_nan=True,
                        hint="pass the required lateral acceleration in g as a finite number")
     semi_brk = mu_x + tan_grade
     semi_lat = mu_y + tan_cross

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from hydrorisk_gis.kernels import units
-from hydrorisk_gis.kernels.units import _check_range
+from hydrorisk_gis.errors import check_range
 
 __all__ = ["lateral_acceleration_g", "grade_and_cross_slope", "texture_depth_mm", "footprint_offsets_m",
            "footprint_slopes", "speed_quadrature"]
@@ -43,9 +43,9 @@ def lateral_acceleration_g(speed_kmh, curvature_1_m):
     ndarray or float
         A_y (g), with g = 9.80665 m/s².
     """
-    speed = _check_range("speed_kmh", speed_kmh, lower=0.0, allow_nan=True,
+    speed = check_range("speed_kmh", speed_kmh, lower=0.0, allow_nan=True,
                          hint="speed in km/h")
-    kappa = _check_range("curvature_1_m", curvature_1_m, allow_nan=True,
+    kappa = check_range("curvature_1_m", curvature_1_m, allow_nan=True,
                          hint="signed curvature 1/R in 1/m (0 on a tangent)")
     v_m_s = units.kmh_to_m_s(speed)
     a_y = v_m_s * v_m_s * np.abs(kappa) / units.STANDARD_GRAVITY_M_S2
@@ -77,15 +77,15 @@ def grade_and_cross_slope(dz_dx, dz_dy, heading_x, heading_y, curvature_1_m, *,
     tan_grade, tan_cross : ndarray or float
         tan θs (positive uphill) and tan θb (positive when properly banked).
     """
-    gx = _check_range("dz_dx", dz_dx, allow_nan=True, hint="surface gradient in m/m")
-    gy = _check_range("dz_dy", dz_dy, allow_nan=True, hint="surface gradient in m/m")
-    hx = _check_range("heading_x", heading_x, allow_nan=True,
+    gx = check_range("dz_dx", dz_dx, allow_nan=True, hint="surface gradient in m/m")
+    gy = check_range("dz_dy", dz_dy, allow_nan=True, hint="surface gradient in m/m")
+    hx = check_range("heading_x", heading_x, allow_nan=True,
                       hint="travel direction east component")
-    hy = _check_range("heading_y", heading_y, allow_nan=True,
+    hy = check_range("heading_y", heading_y, allow_nan=True,
                       hint="travel direction north component")
-    kappa = _check_range("curvature_1_m", curvature_1_m, allow_nan=True,
+    kappa = check_range("curvature_1_m", curvature_1_m, allow_nan=True,
                          hint="signed curvature 1/R in 1/m, > 0 for a left turn")
-    threshold = _check_range("tangent_curvature_1_m", tangent_curvature_1_m, lower=0.0,
+    threshold = check_range("tangent_curvature_1_m", tangent_curvature_1_m, lower=0.0,
                              hint="curvature (1/m) below which the road is a tangent")
     length = np.hypot(hx, hy)
     if np.any(length == 0):
@@ -124,7 +124,7 @@ def texture_depth_mm(mpd_mm):
     mpd_mm : float or array_like
         Mean profile depth (mm, ISO 13473-1 / ASTM E1845), >= 0.
     """
-    mpd = _check_range("mpd_mm", mpd_mm, lower=0.0, allow_nan=True,
+    mpd = check_range("mpd_mm", mpd_mm, lower=0.0, allow_nan=True,
                        hint="mean profile depth in mm, e.g. 0.5-1.5")
     etd = 0.2 + 0.8 * mpd
     if np.ndim(etd) == 0:
@@ -147,9 +147,9 @@ def footprint_offsets_m(length_m, width_m, *, spacing_m):
     s_m, u_m : ndarray
         1-D offsets along and across (m).
     """
-    length = float(_check_range("length_m", length_m, lower=0.0, hint="footprint length (wheelbase) in m"))
-    width = float(_check_range("width_m", width_m, lower=0.0, hint="footprint width (track) in m"))
-    spacing = float(_check_range("spacing_m", spacing_m, lower=0.0, lower_inclusive=False,
+    length = float(check_range("length_m", length_m, lower=0.0, hint="footprint length (wheelbase) in m"))
+    width = float(check_range("width_m", width_m, lower=0.0, hint="footprint width (track) in m"))
+    spacing = float(check_range("spacing_m", spacing_m, lower=0.0, lower_inclusive=False,
                                  hint="sample spacing in m, about one cell"))
 
     def side(extent):
@@ -215,15 +215,15 @@ def footprint_slopes(z_m, row, col, heading_x, heading_y, *, length_m, width_m, 
     col = np.asarray(col, dtype=float).ravel()
     hx = np.asarray(heading_x, dtype=float).ravel()
     hy = np.asarray(heading_y, dtype=float).ravel()
-    dx = float(_check_range("dx_m", dx_m, hint="easting per column (transform.a)"))
-    dy = float(_check_range("dy_m", dy_m, hint="northing per row (transform.e)"))
+    dx = float(check_range("dx_m", dx_m, hint="easting per column (transform.a)"))
+    dy = float(check_range("dy_m", dy_m, hint="northing per row (transform.e)"))
     if dx == 0 or dy == 0:
         from hydrorisk_gis.errors import InvalidArgumentError
 
         raise InvalidArgumentError(f"dx_m and dy_m must be non-zero cell sizes, got {dx} and {dy}")
     spacing = min(abs(dx), abs(dy)) if spacing_m is None else spacing_m
     s_off, u_off = footprint_offsets_m(length_m, width_m, spacing_m=spacing)
-    frac_min = float(_check_range("min_valid_fraction", min_valid_fraction, lower=0.0, upper=1.0,
+    frac_min = float(check_range("min_valid_fraction", min_valid_fraction, lower=0.0, upper=1.0,
                                   hint="fraction of footprint samples that must have data"))
     length = np.hypot(hx, hy)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -305,7 +305,7 @@ def speed_quadrature(sd_kmh, *, nodes=7):
         Speed offsets from the mean (km/h) and their probabilities (sum 1). With
         ``sd_kmh == 0`` or ``nodes == 1``: ``[0.0]`` and ``[1.0]``.
     """
-    sd = float(_check_range("sd_kmh", sd_kmh, lower=0.0, upper=100.0,
+    sd = float(check_range("sd_kmh", sd_kmh, lower=0.0, upper=100.0,
                             hint="standard deviation of the operating speed in km/h, e.g. 8; 0 = off"))
     if int(nodes) != nodes or not 1 <= nodes <= 15:
         from hydrorisk_gis.errors import InvalidArgumentError

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydrorisk_gis.kernels.units import _check_range
+from hydrorisk_gis.errors import check_range
 
 __all__ = ["hydroplaning_potential"]
 
@@ -45,9 +45,9 @@ def hydroplaning_potential(pm, *, alpha=0.2, beta=-5.0):
     InvalidArgumentError
         ``alpha <= 0``, ``beta >= 0`` or either not finite.
     """
-    alpha_arr = _check_range("alpha", alpha, lower=0.0, lower_inclusive=False,
+    alpha_arr = check_range("alpha", alpha, lower=0.0, lower_inclusive=False,
                              hint="alpha is the PM (g) at which H_P = 1/2, e.g. 0.2")
-    beta_arr = _check_range("beta", beta, upper=0.0, upper_inclusive=False,
+    beta_arr = check_range("beta", beta, upper=0.0, upper_inclusive=False,
                             hint="beta is the (negative) slope of H_P at PM = alpha, e.g. -5")
     try:
         pm_arr = np.asarray(pm, dtype=float)

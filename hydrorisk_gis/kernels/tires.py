@@ -90,9 +90,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydrorisk_gis.errors import InvalidArgumentError
+from hydrorisk_gis.errors import InvalidArgumentError, check_range
 from hydrorisk_gis.kernels import units
-from hydrorisk_gis.kernels.units import _check_range
 
 __all__ = ["hydroplaning_speed", "gallaway_a_factor", "HYDROPLANING_SPEED_MODELS",
            "TRUCK_FOOTPRINT_ASPECT_RATIO", "NASA_MIN_FILM_MM"]
@@ -175,21 +174,21 @@ def hydroplaning_speed(wft_mm, *, model, tire_pressure_kpa, tread_depth_mm, txd_
         raise InvalidArgumentError(
             f"model must be one of {', '.join(repr(m) for m in HYDROPLANING_SPEED_MODELS)}, "
             f"got {model!r}; pick one of those hydroplaning-speed models")
-    wft = _check_range("wft_mm", wft_mm, allow_nan=True,
+    wft = check_range("wft_mm", wft_mm, allow_nan=True,
                        hint="water film thickness above the texture in mm")
-    pressure = _check_range("tire_pressure_kpa", tire_pressure_kpa, lower=0.0,
+    pressure = check_range("tire_pressure_kpa", tire_pressure_kpa, lower=0.0,
                             lower_inclusive=False,
                             hint="inflation pressure in kPa, e.g. 207 for a car (30 psi)")
-    tread = _check_range("tread_depth_mm", tread_depth_mm, lower=0.0,
+    tread = check_range("tread_depth_mm", tread_depth_mm, lower=0.0,
                          hint="tread depth in mm, e.g. 1.6 for a bald tire, 8 new")
-    txd = _check_range("txd_mm", txd_mm, lower=0.0, allow_nan=True,
+    txd = check_range("txd_mm", txd_mm, lower=0.0, allow_nan=True,
                        hint="texture depth in mm (ETD = 0.2 + 0.8·MPD)")
-    spin = _check_range("spin_down_pct", spin_down_pct, lower=0.0, lower_inclusive=False,
+    spin = check_range("spin_down_pct", spin_down_pct, lower=0.0, lower_inclusive=False,
                         upper=100.0, hint="spin-down in percent, Gallaway used 10")
     if footprint_aspect_ratio is None:
         far = np.asarray(TRUCK_FOOTPRINT_ASPECT_RATIO)
     else:
-        far = _check_range("footprint_aspect_ratio", footprint_aspect_ratio, lower=0.0,
+        far = check_range("footprint_aspect_ratio", footprint_aspect_ratio, lower=0.0,
                            lower_inclusive=False, hint="footprint width / length, about 1 "
                            "for a loaded truck tire, 2 or more unloaded")
 

@@ -112,10 +112,3 @@ def mm_to_32nds_in(length_mm):
 def in32nds_to_mm(depth_32nds):
     """32nds of an inch to millimetres."""
     return _f(depth_32nds) * MM_PER_IN / 32.0
-
-
-# --- argument checks shared by the kernels ------------------------------------------
-
-#: The kernels' argument check is the package's one value check below the commands
-#: (:func:`hydrorisk_gis.errors.check_range`; the command line's is commands/options.py).
-from hydrorisk_gis.errors import check_range as _check_range  # noqa: E402
