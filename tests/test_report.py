@@ -313,6 +313,30 @@ def test_pooled_reads_against_brute_force(tmp_path):
     assert stats["bbox"] == (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1)
 
 
+@pytest.mark.parametrize("tiled", [True, False])
+def test_split_windows_cover_every_cell_once_and_give_the_same_split(tmp_path, tiled):
+    from hydrorisk_gis.report.split import block_windows, wft_class_split_means
+
+    work = make_work_folder(tmp_path / "work")
+    from rasterio.transform import from_origin
+
+    profile = {"driver": "GTiff", "width": 160, "height": 32, "count": 3, "dtype": "float32",
+               "transform": from_origin(500000, 4000008, 0.25, 0.25), "crs": "EPSG:26917"}
+    profile.update({"tiled": True, "blockxsize": 16, "blockysize": 16} if tiled else {"blockysize": 4})
+    with rasterio.open(tmp_path / "layout.tif", "w", **profile) as src:
+        for budget in (10, 700, 5000, 1 << 23):
+            seen = np.zeros((32, 160), dtype=int)
+            for w in block_windows(src, 3, budget):
+                seen[w.row_off:w.row_off + w.height, w.col_off:w.col_off + w.width] += 1
+            assert (seen == 1).all(), budget
+    shares = dict(zip(VEHICLE_CLASSES, SHARES))
+    one = wft_class_split_means(work / "potential.tif", work / "rain_classes.tif", shares, scenario="cornering")
+    many = wft_class_split_means(work / "potential.tif", work / "rain_classes.tif", shares, scenario="cornering",
+                                 block_values=500)
+    assert one["cells"] == many["cells"]
+    np.testing.assert_allclose(many["means"], one["means"], rtol=1e-12, atol=1e-18)
+
+
 @pytest.mark.parametrize("shape", [(268, 2449), (268, 16196), (2000, 2200), (43, 100_000), (100_000, 43)])
 def test_decimation_stays_within_the_cell_budget_and_keeps_narrow_axes(shape):
     from hydrorisk_gis.report.grids import MIN_AXIS_CELLS, decimation

@@ -13,7 +13,6 @@ rule figures:
         rain=f"{OUT}/work/rain_classes.json",
         fleet=f"{OUT}/work/fleet.json",
         worst=f"{OUT}/work/worst_cells.json",
-        summary=f"{OUT}/work/risk.json",
         potential=f"{OUT}/work/potential.tif",
         rain_grid=f"{OUT}/work/rain_classes.tif",
         wft=expand(escaped(OUT) + "/work/wft/wft_{k}.tif", k=[c["name"] for c in config["rain"]["classes"]]),
