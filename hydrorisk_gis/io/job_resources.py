@@ -75,7 +75,8 @@ RULE_MEMORY: dict[str, RuleMemory] = {
     "potential": RuleMemory(500, 130, 0, "538 / 922 MB; 1189 MB at 8.64 M (14 Dec, row blocks)"),
     "risk": RuleMemory(350, 285, 0, "523 / 1549 MB; 1614 MB at 8.64 M (14 Dec, row blocks)"),
     "package": RuleMemory(250, 185, 0, "331 / 1009 MB; 1314, 2831 MB at 8.64, 17.2 M (14 Dec)"),
-    "figures": RuleMemory(300, 450, 0, "507 / 2097 MB (14 Dec: 1384, 2996 MB at 8.64, 17.2 M, fewer figures)"),
+    "figures": RuleMemory(350, 20, 0, "359 / 409 MB (time -v; 346 MB Snakemake benchmark on the demo), 17 Dec after "
+                                      "hydrorisk_gis/report: pooled maps, block-wise H_R split, 256 MB GDAL cache"),
     # split runs (split:): the plan and a part's network read the network's lines only; the
     # merge holds the region's grid only for the GeoPackage's raster tables (as the package)
     "split": RuleMemory(300, 0, 0, "reads the network's lines only"),
