@@ -497,13 +497,18 @@ def uncertainty_figure(table, summary, path) -> None:
     for key, g in groups:
         g = g.sort_values("station_from_m")
         x = 0.5 * (g["station_from_m"] + g["station_to_m"])
-        line, = ax.plot(x, g["hr_mean"], lw=1, label=f"direction {key[0]}, lane {key[1]}" if key != "all" else "H_R")
-        ax.fill_between(x, g["hr_p5"], g["hr_p95"], color=line.get_color(), alpha=0.25, lw=0)
+        name = f"direction {key[0]}, lane {key[1]}" if key != "all" else "H_R"
+        line, = ax.plot(x, g["hr_mean"], lw=1, label=f"{name}: total")
+        ax.fill_between(x, g["hr_p5"], g["hr_p95"], color=line.get_color(), alpha=0.2, lw=0)
+        film = g["hr_film_mean"] > 0
+        ax.plot(x[film], g["hr_film_mean"][film], lw=1, ls="--", color=line.get_color(), label=f"{name}: film part")
+        ax.fill_between(x, g["hr_film_p5"].where(film), g["hr_film_p95"].where(film), color=line.get_color(),
+                        alpha=0.35, lw=0, hatch="//")
     ax.set_yscale("log")
     ax.set_xlabel("station (m)")
     ax.set_ylabel("H_R mean per section (probability per pass)")
-    ax.set_title(f"H_R and its 5-95 % band over {summary['draws']} draws")
-    ax.legend(fontsize=7)
+    ax.set_title(f"H_R (total, film part) and 5-95 % bands over {summary['draws']} draws")
+    ax.legend(fontsize=7, ncol=2)
     ax = axes[1]
     total = {t["segment_id"]: t["top_share"] for t in summary["top"]}
     film = summary["top_film"]
@@ -516,7 +521,7 @@ def uncertainty_figure(table, summary, path) -> None:
     ax.set_xlim(0, 1)
     ax.set_xlabel(f"share of draws in the top {summary['top_n']}")
     ax.set_title("Rank stability of the film hotspots")
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2)
     fig.tight_layout()
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=110)
