@@ -29,6 +29,9 @@ rule demo_crashes:
         "../envs/hydrorisk.yaml"
     log:
         "logs/{region}/demo_crashes.log",
+    threads: 1
+    resources:
+        mem_mb=MEM_MB["risk"],  # reads the run's rasters as the risk stage does (not measured apart)
     shell:
         "hydrorisk demo-crashes results/{wildcards.region} -o {output.crashes} 2> {log}"
 
@@ -56,6 +59,9 @@ rule calibrate:
         "logs/{region}/calibrate.log",
     benchmark:
         "results/{region}/benchmarks/calibrate.tsv"
+    threads: 1
+    resources:
+        mem_mb=MEM_MB["risk"],  # reads the run's rasters as the risk stage does (not measured apart)
     shell:
         "hydrorisk calibrate results/{wildcards.region} --crashes {input.crashes} {params.options}"
         " -o {output.summary} --plot {output.plot} --config-out {output.overlay} --fleet-out {output.fleet}"

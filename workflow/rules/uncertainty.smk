@@ -36,6 +36,9 @@ if DEMO_ON:
             outdir=f"{UNC_DIR}/rainfall",
         log:
             f"{LOGS}/demo_rainfall_bounds.log",
+        threads: 1
+        resources:
+            mem_mb=MEM_MB["rain_classes"],  # reads the rainfall grids (not measured apart)
         shell:
             "hydrorisk demo-rainfall-bounds {input} --bound {params.bound} -o {params.outdir} > {log} 2>&1"
 
