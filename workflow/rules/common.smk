@@ -230,6 +230,25 @@ def wft_path(name):
     return f"{WORK}/wft/wft_{name}.tif"
 
 
+if SPLIT:
+    _SPLIT = config["split"]
+    _DEM_BOUNDS = {}
+
+    def part_dems(wildcards):
+        """The DEM tiles over a part's grid (all of them outside a split or before the plan exists)."""
+        from hydrorisk_gis.ops.parts import rasters_touching
+
+        with open(checkpoints.split_plan.get().output[0], encoding="utf-8") as f:
+            part = next(p for p in json.load(f)["parts"] if p["name"] == wildcards.part)
+        pad = float(_SPLIT["buffer_m"]) + float(config["grid"]["buffer_m"])
+        return rasters_touching(DEM, part["bounds"], crs=config["grid"]["crs"], pad_m=pad, _cache=_DEM_BOUNDS)
+
+    def split_parts(wildcards=None):
+        """The part names of the plan (after the checkpoint split_plan)."""
+        with open(checkpoints.split_plan.get().output[0], encoding="utf-8") as f:
+            return [p["name"] for p in json.load(f)["parts"]]
+
+
 def out_dir(wildcards):
     """The folder of a package / report job: results/<region> or results/<region>/parts/<part>."""
     return OUT.format(**dict(wildcards.items()))
@@ -238,6 +257,9 @@ def out_dir(wildcards):
 def escaped(pattern):
     """A path pattern with its wildcards kept through expand() ({region} -> {{region}})."""
     return pattern.replace("{", "{{").replace("}", "}}")
+
+
+OUT_ESC = escaped(OUT)
 
 
 def final_targets():

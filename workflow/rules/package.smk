@@ -22,14 +22,14 @@ rule package:
         rain=f"{OUT}/work/rain_classes.json",
         fleet=f"{OUT}/work/fleet.json",
         wft=expand(
-            escaped(OUT) + "/work/wft/wft_{k}.tif",
+            f"{OUT_ESC}/work/wft/wft_{{k}}.tif",
             k=[c["name"] for c in config["rain"]["classes"]],
         ),
         config_files=workflow.configfiles,
     output:
         gpkg=f"{OUT}/risk.gpkg",
         tifs=expand(
-            escaped(OUT) + "/rasters/{name}.{ext}",
+            f"{OUT_ESC}/rasters/{{name}}.{{ext}}",
             name=[
                 "hydroplaning_risk",
                 "hydroplaning_risk_film",
@@ -40,7 +40,7 @@ rule package:
             + [f"wft_{c['name']}" for c in config["rain"]["classes"]],
             ext=["tif", "qml"],
         ),
-        tables=expand(escaped(OUT) + "/tables/{name}.csv", name=["segments", "hotspots"]),
+        tables=expand(f"{OUT_ESC}/tables/{{name}}.csv", name=["segments", "hotspots"]),
     params:
         work=lambda wc: f"{out_dir(wc)}/work",
         rasters=lambda wc: f"{out_dir(wc)}/rasters",

@@ -70,22 +70,6 @@ if SPLIT:
             "hydrorisk split {input.network} --grid-crs {params.crs} {params.layer} --from-plan {input.plan}"
             " --part {wildcards.part} -o {output} > {log} 2>&1"
 
-    _DEM_BOUNDS = {}
-
-    def part_dems(wildcards):
-        """The DEM tiles over a part's grid (all of them outside a split or before the plan exists)."""
-        from hydrorisk_gis.ops.parts import rasters_touching
-
-        with open(checkpoints.split_plan.get().output[0], encoding="utf-8") as f:
-            part = next(p for p in json.load(f)["parts"] if p["name"] == wildcards.part)
-        pad = float(_SPLIT["buffer_m"]) + float(config["grid"]["buffer_m"])
-        return rasters_touching(DEM, part["bounds"], crs=config["grid"]["crs"], pad_m=pad, _cache=_DEM_BOUNDS)
-
-    def split_parts(wildcards=None):
-        """The part names of the plan (after the checkpoint split_plan)."""
-        with open(checkpoints.split_plan.get().output[0], encoding="utf-8") as f:
-            return [p["name"] for p in json.load(f)["parts"]]
-
     _RASTER_NAMES = [
         "hydroplaning_risk",
         "hydroplaning_risk_film",
@@ -104,6 +88,8 @@ if SPLIT:
             vrts=expand(f"{RESULTS}/rasters/{{name}}.{{ext}}", name=_RASTER_NAMES, ext=["vrt", "qml"]),
             tables=expand(f"{RESULTS}/tables/{{name}}.csv", name=["segments", "hotspots"]),
         params:
+            region_dir=lambda wc, output: os.path.dirname(output.gpkg),
+            region=REGION,
             rank_by=config["package"]["rank_by"],
             hotspot_on=config["package"]["hotspot_on"],
             units=config["package"]["units"],
@@ -118,6 +104,6 @@ if SPLIT:
         benchmark:
             f"{RESULTS}/benchmarks/merge.tsv"
         shell:
-            "hydrorisk merge {RESULTS} --plan {input.plan} -o {output.gpkg} --rank-by {params.rank_by}"
+            "hydrorisk merge {params.region_dir} --plan {input.plan} -o {output.gpkg} --rank-by {params.rank_by}"
             " --hotspot-on {params.hotspot_on} --units {params.units} --gpkg-raster-max-cells {params.max_cells}"
-            " --region {REGION} > {log} 2>&1"
+            " --region {params.region} > {log} 2>&1"

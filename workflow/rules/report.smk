@@ -15,7 +15,7 @@ rule figures:
         worst=f"{OUT}/work/worst_cells.json",
         potential=f"{OUT}/work/potential.tif",
         rain_grid=f"{OUT}/work/rain_classes.tif",
-        wft=expand(escaped(OUT) + "/work/wft/wft_{k}.tif", k=[c["name"] for c in config["rain"]["classes"]]),
+        wft=expand(f"{OUT_ESC}/work/wft/wft_{{k}}.tif", k=[c["name"] for c in config["rain"]["classes"]]),
     output:
         fig2=report(
             f"{OUT}/report/fig2_hp_vs_pm.png",
