@@ -13,7 +13,10 @@ parameter                   read from
                             with) and ``work/risk.json`` when those are present
 scenarios (name, A_brk),    ``work/potential.tif`` tag ``hydrorisk_potential``
 WFT classes, V_p model,
-wet-grip range, peak slip
+wet-grip range, peak slip,
+footprint, speed spread
+surface friction (F60,      ``work/potential.tif`` tag ``hydrorisk_potential_inputs``
+μ_dry), speed factors       (the inputs the potential stage ran with)
 primary scenario            ``work/risk.tif`` tag ``primary_scenario``
 rain classes                ``work/rain_classes.json``
 hotspot part, threshold,    ``risk.gpkg`` table ``run_metadata`` (kind ``run``:
@@ -62,6 +65,7 @@ class RunParameters:
     hotspot_on: str
     units: str
     potential: dict | None = None
+    potential_inputs: dict | None = None
     run_metadata: dict[str, str] = field(default_factory=dict)
     sources: dict[str, str] = field(default_factory=dict)
 
@@ -96,6 +100,26 @@ class RunParameters:
                 if self.potential.get(key) is not None:
                     out.append(("potential", key, str(self.potential[key]), src))
             out.append(("potential", "wft_classes", " ".join(self.potential.get("wft_classes", [])), src))
+            footprint = self.potential.get("footprint") or {}
+            for key in ("length_m", "width_m"):
+                if footprint.get(key) is not None:
+                    out.append(("potential", f"footprint_{key}", repr(footprint[key]), src))
+            spread = self.potential.get("speed_spread") or {}
+            for key in ("sd_kmh", "nodes"):
+                if spread.get(key) is not None:
+                    out.append(("potential", f"speed_spread_{key}", repr(spread[key]), src))
+        if self.potential_inputs:
+            src = f"{self.sources['potential']} (hydrorisk_potential_inputs)"
+            for t in self.potential_inputs.get("surface_types", []):
+                for key in ("f60", "mu_dry"):
+                    if t.get(key) is not None:
+                        out.append(("friction", f"{t.get('name', t.get('code'))}.{key}", repr(t[key]), src))
+            for w in self.potential_inputs.get("wft_classes", []):
+                if w.get("speed_factor") is not None:
+                    out.append(("potential", f"{w['name']}.speed_factor", repr(w["speed_factor"]), src))
+            if self.potential_inputs.get("tangent_curvature_1_m") is not None:
+                out.append(("potential", "tangent_curvature_1_m",
+                            repr(self.potential_inputs["tangent_curvature_1_m"]), src))
         for key in ("hotspot_on", "hotspot_threshold_used_hr", "hotspot_min_area_m2", "segment_rank_by",
                     "table_units"):
             if key in self.run_metadata:
@@ -254,4 +278,4 @@ def read_run_parameters(work: str | Path, gpkg: str | Path) -> RunParameters:
                             f"{', '.join(UNIT_SYSTEMS)}; {how}")
     return RunParameters(vehicles=vehicles, rain_classes=list(classes), primary_scenario=str(primary),
                          hotspot_on=meta["hotspot_on"], units=meta["table_units"], potential=potential,
-                         run_metadata=meta, sources=sources)
+                         potential_inputs=potential_inputs, run_metadata=meta, sources=sources)
