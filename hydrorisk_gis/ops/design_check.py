@@ -78,6 +78,7 @@ from hydrorisk_gis.errors import DataFileError, InvalidArgumentError
 from hydrorisk_gis.kernels import units
 from hydrorisk_gis.kernels.empirical import empirical_wft
 from hydrorisk_gis.kernels.operating import texture_depth_mm
+from hydrorisk_gis.kernels.roughness import FDOT_MTD_MM  # FDOT (2014): mean texture depth (mm) by pavement
 from hydrorisk_gis.kernels.tires import HYDROPLANING_SPEED_MODELS, hydroplaning_speed
 
 log = logging.getLogger(__name__)
@@ -85,8 +86,6 @@ log = logging.getLogger(__name__)
 __all__ = ["FDOT_MTD_MM", "FDOT_TIRE", "FDOT_MAX_INTENSITY_MM_H", "FDOT_HEAVY_RAIN_MM_H",
            "section_design_check", "design_check"]
 
-#: Mean texture depth (mm) by pavement type, FDOT Design Guidance: Hydroplaning Risk Analysis (2014).
-FDOT_MTD_MM = {"PCC": 0.91, "DGAC": 0.91, "OGAC": 1.5}
 #: PAVDRN's standard tire (NCHRP RRD 243; FDOT 2014): 24 psi, 3/32 in tread; Gallaway's 10 % spin-down.
 FDOT_TIRE = {"tire_pressure_kpa": units.psi_to_kpa(24.0), "tread_depth_mm": units.in32nds_to_mm(3.0),
              "spin_down_pct": 10.0}
