@@ -113,7 +113,8 @@ def _tag_potential_fleet(work, alphas):
     for c, a in zip(fleet["classes"], alphas):
         c["alpha"] = a
     with rasterio.open(work / "potential.tif", "r+") as dst:
-        dst.update_tags(hydrorisk_potential_inputs=json.dumps({"fleet": fleet}))
+        dst.update_tags(hydrorisk_potential_inputs=json.dumps({
+            "fleet": fleet, "surface_types": [{"code": 1, "f60": 0.31, "mu_dry": 0.86, "name": "DGAC"}]}))
 
 
 def test_a_fleet_that_changed_after_the_potential_stage_is_one_line(tmp_path, capsys):
@@ -121,6 +122,8 @@ def test_a_fleet_that_changed_after_the_potential_stage_is_one_line(tmp_path, ca
     _tag_potential_fleet(work, [ALPHA, ALPHA, ALPHA])  # the same fleet: fine
     out = tmp_path / "r1"
     assert main(["figures", "--work", str(work), "--gpkg", str(tmp_path / "risk.gpkg"), "-o", str(out)]) == 0
+    rows = pd.read_csv(out / "run_parameters.csv").set_index("parameter")["value"]
+    assert float(rows["DGAC.f60"]) == 0.31 and float(rows["DGAC.mu_dry"]) == 0.86  # the friction the run used
     _tag_potential_fleet(work, [ALPHA, 0.2, ALPHA])  # H_P of car_bald was computed with another alpha
     capsys.readouterr()
     status = main(["figures", "--work", str(work), "--gpkg", str(tmp_path / "risk.gpkg"), "-o",
