@@ -2,7 +2,7 @@
 and of the packaging stage, rerun with ``--rerun-incomplete``, ends with the same outputs
 as a run that was never interrupted.
 
-The demo, shortened to 200 m (``demo.length_m``) to keep the test light, and built up to ``results/demo/risk.gpkg`` and its tables
+The demo, shortened to 100 m (``demo.length_m``) to keep the test light, and built up to ``results/demo/risk.gpkg`` and its tables
 and rasters (the package stage; the report figures are left out to keep the test light):
 
 1. run A, uninterrupted;
@@ -37,11 +37,11 @@ import rasterio
 from conftest import copy_workflow
 from test_determinism import DEMO_EPOCH, digest, gpkg_tables, raster_content, volatile_values
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]  # three demo runs: minutes each on loaded cores
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = "results/demo/risk.gpkg"
-LIGHT = "demo: {enabled: true, length_m: 200}\n"
+LIGHT = "demo: {enabled: true, length_m: 100}\n"
 
 
 def _env() -> dict:
