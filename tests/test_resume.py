@@ -2,8 +2,9 @@
 and of the packaging stage, rerun with ``--rerun-incomplete``, ends with the same outputs
 as a run that was never interrupted.
 
-The demo, shortened to 100 m (``demo.length_m``) to keep the test light, and built up
-to ``results/demo/risk.gpkg`` and its tables and rasters (the package stage; the report figures are left out to keep the test light):
+The demo, shortened to 100 m (``demo.length_m``), built up to ``results/demo/risk.gpkg``
+and its tables and rasters (the package stage; the report figures are left out to keep
+the test light):
 
 1. run A, uninterrupted;
 2. run B in another copy: started, and its whole process group killed with SIGKILL one
