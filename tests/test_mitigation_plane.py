@@ -109,10 +109,13 @@ def _distance_to_ellipse(y0, a, b):
     return float(np.hypot(a * np.cos(t), b * np.sin(t) - y0).min())
 
 
-def hand_hr(speed_kmh, f60=F60):
+def hand_hr(speed_kmh, f60=F60, part="total"):
+    """H_R (Eq. 14) of the plane; *part* film keeps the film class only (0.8 mm > the 0.5 mm wet-grip limit)."""
     tan_cross = abs(GY)  # banked: the low side towards the centre of the turn (DESIGN §3)
     total = 0.0
     for w, p in P_W.items():
+        if part == "film" and w == "dry":
+            continue
         v = speed_kmh * (1.0 if w == "dry" else HEAVY_SPEED_FACTOR)
         if w == "dry":
             mu = MU_DRY
@@ -129,6 +132,14 @@ def hand_hr(speed_kmh, f60=F60):
 
 
 # --- tests ------------------------------------------------------------------------------------
+
+def _hand_args(change):
+    if "speed_kmh" in change:
+        return {"speed_kmh": change["speed_kmh"]}
+    if "speed_change_kmh" in change:
+        return {"speed_kmh": SPEED_KMH + change["speed_change_kmh"]}
+    return {"f60": change["f60"]}
+
 
 @pytest.mark.parametrize("change,hand_after", [
     ({"speed_kmh": 55.0}, lambda: hand_hr(55.0)),
@@ -160,10 +171,15 @@ def test_speed_or_friction_change_on_a_plane_matches_the_hand_delta(tmp_path, ch
     assert table.loc[1, "delta_hr_mean"] == pytest.approx(after - before, rel=1e-4)
     assert table.loc[2, "delta_hr_mean"] == 0.0 and not table.loc[2, "in_section"] and table.loc[1, "in_section"]
     assert table.loc[1, "exposures_removed_per_year"] == pytest.approx((before - after) * LANE_AADT * 365, rel=1e-4)
+    film_before = hand_hr(SPEED_KMH, part="film")
+    film_after = hand_hr(**{"speed_kmh": SPEED_KMH, **_hand_args(change)}, part="film")
+    assert table.loc[1, "hr_film_mean_before"] == pytest.approx(film_before, rel=1e-5)
+    assert table.loc[1, "delta_hr_film_mean"] == pytest.approx(film_after - film_before, rel=1e-4)
     summary = gpd.read_file(tmp_path / "mitigation.gpkg", layer="mitigation_summary")
     # one treated section of 5 m: risk removed per treated lane-km = (before - after) * 0.005 / 0.005
     assert summary.loc[0, "treated_lane_km"] == pytest.approx(0.005)
     assert summary.loc[0, "risk_removed_per_lane_km"] == pytest.approx(before - after, rel=1e-4)
+    assert summary.loc[0, "film_risk_removed_per_lane_km"] == pytest.approx(film_before - film_after, rel=1e-4)
     assert summary.loc[0, "rank"] == 1
 
 
@@ -184,9 +200,12 @@ def test_scenarios_are_ranked_by_risk_removed_per_treated_lane_km(tmp_path):
                  "-o", str(tmp_path / "m.gpkg"), "--figure", str(tmp_path / "m.png")]) == 0
     summary = gpd.read_file(tmp_path / "m.gpkg", layer="mitigation_summary").set_index("scenario")
     removed = {"slow_all": hand_hr(SPEED_KMH) - hand_hr(65.0), "slow_more_half": hand_hr(SPEED_KMH) - hand_hr(50.0)}
+    film = {name: hand_hr(SPEED_KMH, part="film") - hand_hr(v, part="film")
+            for name, v in (("slow_all", 65.0), ("slow_more_half", 50.0))}
     for name, per_km in removed.items():
         assert summary.loc[name, "risk_removed_per_lane_km"] == pytest.approx(per_km, rel=1e-4)
-    best = max(removed, key=removed.get)
+        assert summary.loc[name, "film_risk_removed_per_lane_km"] == pytest.approx(film[name], rel=1e-4)
+    best = max(film, key=film.get)  # ranked on the film part by default
     assert summary.loc[best, "rank"] == 1 and (tmp_path / "m.png").stat().st_size > 0
 
 

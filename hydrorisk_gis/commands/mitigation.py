@@ -58,7 +58,9 @@ def edit(scenario_json, layer, base, operating, segments, rut_depth, output):
 @options.output("mitigation.gpkg")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="The table as CSV.")
 @click.option("--figure", type=click.Path(dir_okay=False), default=None, help="The report figure (PNG).")
-def table(base_risk, scenarios, operating, segments, output, csv_path, figure):
+@click.option("--rank-on", type=click.Choice(["film", "total"]), default="film", show_default=True,
+              help="Rank the scenarios by the film part of H_R removed (hydroplaning proper) or by the total.")
+def table(base_risk, scenarios, operating, segments, output, csv_path, figure, rank_on):
     """One row per scenario x road section: hr_mean before / after, delta_hr_mean, risk removed, rank."""
     from pathlib import Path
 
@@ -75,10 +77,11 @@ def table(base_risk, scenarios, operating, segments, output, csv_path, figure):
         if not Path(path).exists():
             raise InvalidArgumentError(f"--scenario {name}: risk raster '{path}' does not exist; run the scenario first")
     rows, summary = mitigation_table(base_risk, {s.name: p for s, (_, p) in zip(parsed, scenarios)},
-                                     operating=operating, segments=segments, scenarios=parsed)
+                                     operating=operating, segments=segments, scenarios=parsed, rank_on=rank_on)
     write_mitigation(rows, summary, gpkg=output, csv=csv_path)
     if figure:
         mitigation_figure(summary, rows, figure)
     for _, r in summary.iterrows():
-        click.echo(f"mitigation {r['scenario']}: rank {r['rank']}, {r['risk_removed_per_lane_km']:.4g} H_R removed per "
-                   f"treated lane-km ({r['treated_lane_km']:.3f} lane-km treated)", err=True)
+        click.echo(f"mitigation {r['scenario']}: rank {r['rank']} (by the {rank_on} part), H_R removed per treated "
+                   f"lane-km {r['film_risk_removed_per_lane_km']:.4g} (film part), {r['risk_removed_per_lane_km']:.4g} "
+                   f"(total); {r['treated_lane_km']:.3f} lane-km treated", err=True)

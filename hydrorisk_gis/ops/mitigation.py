@@ -372,7 +372,11 @@ def _segment_means(risk, seg_grid, n_ids, band="hydroplaning_risk"):
         return np.where(count > 0, total / np.maximum(count, 1), np.nan), count
 
 
-def mitigation_table(base_risk, scenario_risks: dict, *, operating, segments, scenarios: list[MitigationScenario]):
+RANK_ON = ("film", "total")
+
+
+def mitigation_table(base_risk, scenario_risks: dict, *, operating, segments, scenarios: list[MitigationScenario],
+                     rank_on: str = "film"):
     """One row per scenario × road section: H_R mean before and after, and what the change buys.
 
     Columns: ``scenario``, ``segment_id``, ``road_id``, ``direction``, ``lane_index``,
@@ -385,8 +389,16 @@ def mitigation_table(base_risk, scenario_risks: dict, *, operating, segments, sc
     without traffic), and per scenario ``treated_lane_km`` (lane-km of the sections it
     edits), ``risk_removed_per_lane_km`` (Σ risk_removed_lane_km over every section —
     downstream ones too — / treated_lane_km) and ``rank`` (1 = the scenario that removes
-    most risk per treated lane-km). Also returns the per-scenario summary.
+    most risk per treated lane-km). The same for the film part of H_R (hydroplaning proper,
+    band ``hydroplaning_risk_film``): ``hr_film_mean_before``, ``hr_film_mean_after``,
+    ``delta_hr_film_mean``, ``film_risk_removed_lane_km``, ``film_exposures_removed_per_year``,
+    ``film_risk_removed_per_lane_km``. *rank_on* (``film``, the default, as risk.gpkg's ranks
+    and hotspots; or ``total``) chooses which part the rank uses: a rougher, more textured
+    surface can lower the film part while the wet-grip tail of the total rises (the IFI
+    curve's speed gradient falls with MPD). Also returns the per-scenario summary.
     """
+    if rank_on not in RANK_ON:
+        raise InvalidArgumentError(f"rank_on must be one of {RANK_ON}, got {rank_on!r}")
     import geopandas as gpd
     import pandas as pd
     import rasterio
@@ -398,6 +410,7 @@ def mitigation_table(base_risk, scenario_risks: dict, *, operating, segments, sc
         seg_grid = _band(src, "segment_id")
     n_ids = int(max(np.nanmax(seg_grid) if np.isfinite(seg_grid).any() else 0, segs["segment_id"].max())) + 1
     before, count = _segment_means(base_risk, seg_grid, n_ids)
+    film_before, _ = _segment_means(base_risk, seg_grid, n_ids, band="hydroplaning_risk_film")
     sid = segs["segment_id"].to_numpy(np.int64)
     lane_km = (segs["station_to_m"].to_numpy(float) - segs["station_from_m"].to_numpy(float)) / 1000.0
     if "length_m" in segs.columns:
@@ -408,6 +421,7 @@ def mitigation_table(base_risk, scenario_risks: dict, *, operating, segments, sc
     frames, summary = [], []
     for sc in scenarios:
         after, _ = _segment_means(scenario_risks[sc.name], seg_grid, n_ids)
+        film_after, _ = _segment_means(scenario_risks[sc.name], seg_grid, n_ids, band="hydroplaning_risk_film")
         mask = section_mask(sc, operating=operating, segments=segments)
         edited = np.unique(seg_grid[mask & np.isfinite(seg_grid) & (seg_grid >= 0)].astype(np.int64))
         f = segs[["segment_id", *keys]].copy()
@@ -419,31 +433,43 @@ def mitigation_table(base_risk, scenario_risks: dict, *, operating, segments, sc
         f["delta_hr_mean"] = f["hr_mean_after"] - f["hr_mean_before"]
         f["risk_removed_lane_km"] = -f["delta_hr_mean"] * f["lane_km"]
         f["exposures_removed_per_year"] = -f["delta_hr_mean"] * lane_aadt * DAYS_PER_YEAR
+        f["hr_film_mean_before"] = film_before[sid]
+        f["hr_film_mean_after"] = film_after[sid]
+        f["delta_hr_film_mean"] = f["hr_film_mean_after"] - f["hr_film_mean_before"]
+        f["film_risk_removed_lane_km"] = -f["delta_hr_film_mean"] * f["lane_km"]
+        f["film_exposures_removed_per_year"] = -f["delta_hr_film_mean"] * lane_aadt * DAYS_PER_YEAR
         f["geometry"] = segs.geometry.to_numpy()
         f = f[count[sid] > 0]
         treated = float(f.loc[f["in_section"], "lane_km"].sum())
-        removed = float(np.nansum(f["risk_removed_lane_km"]))
-        summary.append({"scenario": sc.name, "changes": json.dumps(sc.changes, sort_keys=True),
-                        "section": json.dumps({k: v for k, v in vars(sc.section).items() if v is not None}),
-                        "reruns": ",".join(sc.reruns()), "treated_lane_km": treated,
-                        "risk_removed_lane_km": removed,
-                        "risk_removed_per_lane_km": removed / treated if treated > 0 else np.nan,
-                        "exposures_removed_per_year": float(np.nansum(f["exposures_removed_per_year"]))
-                        if np.isfinite(f["exposures_removed_per_year"]).any() else np.nan,
-                        "sections_worse": int((f["delta_hr_mean"] > 1e-12).sum())})
+        row = {"scenario": sc.name, "changes": json.dumps(sc.changes, sort_keys=True),
+               "section": json.dumps({k: v for k, v in vars(sc.section).items() if v is not None}),
+               "reruns": ",".join(sc.reruns()), "treated_lane_km": treated}
+        for prefix, delta, base in (("", "delta_hr_mean", "hr_mean_before"),
+                                    ("film_", "delta_hr_film_mean", "hr_film_mean_before")):
+            removed = float(np.nansum(f[f"{prefix}risk_removed_lane_km"]))
+            exposures = f[f"{prefix}exposures_removed_per_year"]
+            row.update({f"{prefix}risk_removed_lane_km": removed,
+                        f"{prefix}risk_removed_per_lane_km": removed / treated if treated > 0 else np.nan,
+                        f"{prefix}exposures_removed_per_year": float(np.nansum(exposures))
+                        if np.isfinite(exposures).any() else np.nan,
+                        # worse by more than 1 % (and 1e-9): the hybrid solver's windows move far films slightly
+                        f"{prefix}sections_worse": int((f[delta] > np.maximum(1e-9, 0.01 * f[base])).sum())})
+        row["rank_on"] = rank_on
+        summary.append(row)
         frames.append(f)
     summ = pd.DataFrame(summary)
+    key = "film_risk_removed_per_lane_km" if rank_on == "film" else "risk_removed_per_lane_km"
     if len(summ):
-        order = summ["risk_removed_per_lane_km"].fillna(-np.inf).rank(ascending=False, method="first")
+        order = summ[key].fillna(-np.inf).rank(ascending=False, method="first")
         summ["rank"] = order.astype(int)
         summ = summ.sort_values("rank").reset_index(drop=True)
     table = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
     if len(table):
-        per = dict(zip(summ["scenario"], summ["risk_removed_per_lane_km"]))
-        rank = dict(zip(summ["scenario"], summ["rank"]))
-        table["risk_removed_per_lane_km"] = table["scenario"].map(per)
-        table["rank"] = table["scenario"].map(rank).astype(int)
-        table = table.sort_values(["rank", "risk_removed_lane_km", "segment_id"],
+        for column in ("risk_removed_per_lane_km", "film_risk_removed_per_lane_km", "rank"):
+            table[column] = table["scenario"].map(dict(zip(summ["scenario"], summ[column])))
+        table["rank"] = table["rank"].astype(int)
+        table = table.sort_values(["rank", "film_risk_removed_lane_km" if rank_on == "film" else "risk_removed_lane_km",
+                                   "segment_id"],
                                   ascending=[True, False, True]).reset_index(drop=True)
         table = gpd.GeoDataFrame(table, geometry="geometry", crs=segs.crs)
     return table, summ
@@ -477,16 +503,21 @@ def mitigation_figure(summary, table, path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     ax = axes[0]
     if len(summary):
-        ax.barh(summary["scenario"][::-1], summary["risk_removed_per_lane_km"][::-1], color="tab:green")
+        y = np.arange(len(summary))[::-1]
+        ax.barh(y + 0.2, summary["film_risk_removed_per_lane_km"], height=0.4, color="tab:green", label="film part")
+        ax.barh(y - 0.2, summary["risk_removed_per_lane_km"], height=0.4, color="0.6", label="total")
+        ax.set_yticks(y, [f"#{r} {n}" for r, n in zip(summary["rank"], summary["scenario"])])
+        ax.axvline(0, color="0.3", lw=0.8)
+        ax.legend(fontsize=7)
     ax.set_xlabel("H_R removed per treated lane-km (probability per pass)")
-    ax.set_title("Mitigation scenarios, ranked")
+    ax.set_title(f"Mitigation scenarios, ranked by the {summary['rank_on'].iloc[0] if len(summary) else 'film'} part")
     ax = axes[1]
     for name, group in table.groupby("scenario", sort=False) if len(table) else []:
         g = group.sort_values("station_from_m")
-        ax.plot(g["station_from_m"], g["delta_hr_mean"], ".", ms=3, label=name)
+        ax.plot(g["station_from_m"], g["delta_hr_film_mean"], ".", ms=3, label=f"{name}: film part")
     ax.axhline(0, color="0.5", lw=0.8)
     ax.set_xlabel("station (m)")
-    ax.set_ylabel("Δ H_R mean per section (after − before)")
+    ax.set_ylabel("Δ film part of H_R per section (after − before)")
     ax.set_title("Change per section (negative = risk removed)")
     if len(table):
         ax.legend(fontsize=7)

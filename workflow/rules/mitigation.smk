@@ -162,6 +162,7 @@ if MITIGATION:
                 labels={"figure": "mitigation what-ifs"},
             ),
         params:
+            rank_on=config["mitigation"]["rank_on"],
             scenarios=lambda wc, input: " ".join(
                 f"--scenario {shlex.quote(MITIGATION[name].to_json())} {path}"
                 for name, path in zip(MITIGATION, input.scenarios)
@@ -177,7 +178,8 @@ if MITIGATION:
             f"{BENCH}/mitigation_table.tsv"
         shell:
             "hydrorisk mitigation table --base-risk {input.base} {params.scenarios} --operating {input.operating}"
-            " --segments {input.segments} -o {output.gpkg} --csv {output.csv} --figure {output.figure} > {log} 2>&1"
+            " --segments {input.segments} --rank-on {params.rank_on} -o {output.gpkg} --csv {output.csv}"
+            " --figure {output.figure} > {log} 2>&1"
 
 
 rule mitigation:

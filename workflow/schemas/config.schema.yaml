@@ -857,6 +857,13 @@ properties:
             fill_ruts: {type: boolean, description: "Fill the ruts to the straight edge (rut_depth_mm.tif)."}
             speed_kmh: {type: number, minimum: 1, maximum: 200, description: "New mapped speed (km/h) on the section."}
             speed_change_kmh: {type: number, minimum: -150, maximum: 150, description: "Change of the mapped speed (km/h)."}
+      rank_on:
+        type: string
+        enum: [film, total]
+        default: film
+        description: >-
+          Which part of H_R ranks the scenarios: film (hydroplaning proper, as risk.gpkg's
+          ranks and hotspots) or total. Both are reported.
 
   uncertainty:
     type: object
