@@ -177,3 +177,18 @@ def test_vrt_mosaic_equals_the_arrays_placed_by_hand(tmp_path):
         assert src.transform == from_origin(X0, Y0, res, res)
         assert src.crs.to_epsg() == 26917
         np.testing.assert_array_equal(src.read(1), expected)
+
+
+def test_merge_of_a_part_not_run_is_one_line(tmp_path, capsys):
+    import json
+
+    from hydrorisk_gis.cli import main
+
+    plan = tmp_path / "parts.json"
+    plan.write_text(json.dumps({"method": "max_km", "buffer_m": 50.0, "parts": [
+        {"name": "p001", "features": [0], "length_m": 100.0, "bounds": [0, 0, 1, 1]}]}))
+    out = tmp_path / "risk.gpkg"
+    assert main(["merge", str(tmp_path), "--plan", str(plan), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "part p001 has no" in err[0] and "network.gpkg" in err[0]
+    assert not out.exists()
