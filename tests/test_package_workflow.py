@@ -42,6 +42,9 @@ def test_package_and_report_rules_run_and_are_reproducible(tmp_path):
         'configfile: "config/config.yaml"\n'
         # the job memory that workflow/rules/common.smk derives from the grid (not included here)
         'MEM_MB = {"package": 1024, "figures": 1024}\n'
+        # the path patterns common.smk defines for the package and report rules (an unsplit run)
+        'OUT = "results/{region}"\nOUT_LOGS = "logs/{region}"\nOUT_ESC = "results/{{region}}"\n'
+        "def out_dir(wildcards):\n    return OUT.format(**dict(wildcards.items()))\n"
         f'include: "{RULES / "package.smk"}"\n'
         f'include: "{RULES / "report.smk"}"\n'
         "rule all:\n"
