@@ -96,12 +96,7 @@ def test_no_import_circle():
     circles, seen = [], set()
     for start in graph:
         # every module reachable from start that can reach start back is on a circle with it
-        stack, reach = [start], set()
-        while stack:
-            for t in graph.get(stack.pop(), ()):
-                if t not in reach:
-                    reach.add(t)
-                    stack.append(t)
+        reach = _reachable(graph, start)
         if start in reach and start not in seen:
             loop = sorted(m for m in reach if start in _reachable(graph, m))
             seen.update(loop)
@@ -109,7 +104,8 @@ def test_no_import_circle():
     assert not circles, "\n".join(circles)
 
 
-def _reachable(graph, start):
+def _reachable(graph, start) -> set:
+    """Every module an import path leads to from *start* (itself only if on a circle)."""
     stack, reach = [start], set()
     while stack:
         for t in graph.get(stack.pop(), ()):
