@@ -78,6 +78,24 @@ def pavement_surface(n_rows: int, n_cols: int, *, seed: int = 0) -> np.ndarray:
     return out
 
 
+def noisy_plane(n_rows: int, n_cols: int, *, seed: int = 0, grade: float = 0.02, angle_deg: float = 30.0,
+                noise_m: float = 0.002) -> np.ndarray:
+    """A plane falling at *grade* (m/m) towards *angle_deg* from the columns, plus white noise.
+
+    The issue 11 item 6 surface: pavement-like (2 % fall, 2 mm Gaussian noise at
+    0.25 m cells, so many one-cell pits for the fill), rotated off the grid axes so
+    the D∞ flow is not aligned with the rows; elevation in m, no nodata.
+    """
+    rng = np.random.default_rng(seed)
+    rows, cols = np.mgrid[0:n_rows, 0:n_cols] * DX
+    theta = np.deg2rad(angle_deg)
+    z = 100.0 - grade * (cols * np.cos(theta) + rows * np.sin(theta)) + rng.normal(0.0, noise_m, (n_rows, n_cols))
+    return z.astype(np.float32)
+
+
+SURFACES = {"pavement": pavement_surface, "plane": noisy_plane}
+
+
 def write_surface(path: Path, z: np.ndarray) -> Path:
     import rasterio
     from rasterio.transform import from_origin
@@ -139,8 +157,16 @@ def hydrorisk_cmd() -> list[str]:
     return [sys.executable, "-m", "hydrorisk_gis.cli"]
 
 
-def bench_kinematic(work: Path, size: int, repeat: int, workers: int) -> dict:
-    surface = write_surface(work / "surface.tif", pavement_surface(size, size))
+def stage_seconds(stderr: str) -> dict[str, float]:
+    """The routing's own per-stage wall times (s) from its log lines ``routing: fill 2.20 s``."""
+    import re
+
+    return {m.group(1): float(m.group(2)) for m in re.finditer(r"routing: (read|fill|flats|directions|accumulation) "
+                                                               r"([0-9.]+) s", stderr)}
+
+
+def bench_kinematic(work: Path, size: int, repeat: int, workers: int, surface_kind: str = "pavement") -> dict:
+    surface = write_surface(work / "surface.tif", SURFACES[surface_kind](size, size))
     warm = write_surface(work / "warm.tif", pavement_surface(128, 128, seed=1))
     ours = hydrorisk_cmd() + ["wft", None, "-o", None, "--intensity", "50", "--workers", str(workers)]
     script = work / "pysheds_chain.py"
@@ -158,11 +184,12 @@ def bench_kinematic(work: Path, size: int, repeat: int, workers: int) -> dict:
     for _ in range(repeat):
         t_ours.append(timed(ours_on(surface, work / "wft.tif")))
         t_pysheds.append(timed([sys.executable, str(script), str(surface), str(work / "acc.tif")]))
+    proc = subprocess.run(ours_on(surface, work / "wft.tif"), capture_output=True, text=True, check=True)
     cells = size * size
     best_ours, best_ps = min(t_ours), min(t_pysheds)
     return {"size": size, "cells": cells, "hydrorisk_wft_s": t_ours, "pysheds_chain_s": t_pysheds,
             "hydrorisk_cells_per_s": cells / best_ours, "pysheds_cells_per_s": cells / best_ps,
-            "ratio": best_ps / best_ours}
+            "ratio": best_ps / best_ours, "surface": surface_kind, "stages_s": stage_seconds(proc.stderr)}
 
 
 def bench_warm_in_process(work: Path) -> dict:
@@ -231,6 +258,8 @@ def main(argv=None) -> int:
     parser.add_argument("--size", type=int, default=2048, help="cells a side for kinematic vs pysheds")
     parser.add_argument("--repeat", type=int, default=2, help="interleaved runs of each; the best counts")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--surface", choices=sorted(SURFACES), default="pavement",
+                        help="kinematic vs pysheds surface: pavement (default) or plane (noisy rotated plane)")
     parser.add_argument("--dyn-size", type=int, default=1024)
     parser.add_argument("--dyn-duration-s", type=float, default=30.0)
     parser.add_argument("--mem-base", type=int, default=1024, help="side of the 1x memory surface")
@@ -247,7 +276,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-wft-") as tmp:
         work = Path(tmp)
         if not args.skip_pysheds:
-            k = bench_kinematic(work, args.size, args.repeat, args.workers)
+            k = bench_kinematic(work, args.size, args.repeat, args.workers, args.surface)
             results["kinematic_vs_pysheds"] = k
             print(f"kinematic ({k['size']} x {k['size']} = {k['cells']} cells, whole command incl. I/O): "
                   f"hydrorisk wft {min(k['hydrorisk_wft_s']):.2f} s = {k['hydrorisk_cells_per_s'] / 1e6:.2f} M cells/s; "
@@ -255,6 +284,8 @@ def main(argv=None) -> int:
                   f"ratio {k['ratio']:.2f}x (target >= 1.5)")
             print(f"  runs: hydrorisk {['%.2f' % t for t in k['hydrorisk_wft_s']]}, "
                   f"pysheds {['%.2f' % t for t in k['pysheds_chain_s']]}")
+            print(f"  {k['surface']}: routing stages of one more run (s): "
+                  + ", ".join(f"{name} {s:.2f}" for name, s in k["stages_s"].items()))
             w = bench_warm_in_process(work)
             results["kinematic_vs_pysheds_warm"] = w
             print(f"  warm, in one process (JIT compilation excluded for both): hydrorisk {w['hydrorisk_s']:.2f} s, "
