@@ -24,7 +24,7 @@ from rasterio.transform import Affine
 from shapely.geometry import LineString
 
 from hydrorisk_gis.cli import main
-from hydrorisk_gis.ops.mitigation import parse_scenario
+from hydrorisk_gis.ops.mitigation import parse_scenario, tilt
 
 RES = 0.5
 NROW, NCOL = 8, 20
@@ -224,6 +224,19 @@ def test_cross_slope_change_steepens_the_plane_by_exactly_the_change(tmp_path):
     dz_deast = np.diff(z, axis=1).mean() / RES
     assert dz_dnorth == pytest.approx(GY - 0.01, abs=1e-9)  # 3 % -> 4 %, the same way
     assert dz_deast == pytest.approx(0.005, abs=1e-9)
+
+
+def test_a_crowned_two_way_road_steepens_on_both_sides_and_stays_joined():
+    # a tangent heading east (direction +1, south half) and west (direction -1, north half), crown on the middle
+    rows, cols = np.mgrid[0:41, 0:60]
+    transform = Affine(0.25, 0.0, 0.0, 0.0, -0.25, 10.25)
+    y = transform.f + (rows + 0.5) * transform.e  # 10.125 ... 0.125 m; the middle at y = 5.125
+    z = 3.0 - 0.02 * np.abs(y - 5.125)
+    direction = np.where(y > 5.125, -1.0, 1.0)
+    heading_x = np.where(direction > 0, 1.0, -1.0)
+    out = tilt(z, np.ones(z.shape, bool), transform, heading_x, np.zeros(z.shape), direction=direction,
+               cross_slope_change=0.01)
+    assert np.allclose(out, 3.0 - 0.03 * np.abs(y - 5.125), atol=1e-12)  # 2 % -> 3 % on both sides, crown kept
 
 
 @pytest.mark.parametrize("spec,message", [

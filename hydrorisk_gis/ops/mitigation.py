@@ -6,9 +6,8 @@ A scenario (config ``mitigation.scenarios``) names a *section* — a road's stat
 - surface: ``mpd_mm`` (mean profile depth, mm: a grooved or open-graded surface),
   ``mannings_n`` (s/m^(1/3)), ``f60`` (IFI friction number, ASTM E1960);
 - geometry: ``cross_slope_change`` and ``grade_change`` (m/m added to the section's
-  crossfall / grade: a tilt of the surface about the section's centroid, across / along
-  its mean heading; the cross-slope change steepens the existing crossfall, whichever
-  way it falls), ``fill_ruts`` (the straight-edge rut depth of ``rut_depth_mm.tif`` added
+  crossfall / grade, about the middle of the section: :func:`tilt`; the crossfall change
+  steepens each side's existing crossfall, whichever way it falls), ``fill_ruts`` (the straight-edge rut depth of ``rut_depth_mm.tif`` added
   to the surface: the ruts filled to the straight edge);
 - speed: ``speed_kmh`` (a new limit: the mapped speed set) or ``speed_change_kmh``.
 
@@ -261,22 +260,28 @@ def _copy_with(base, out_path, edits: dict[str, np.ndarray]) -> Path:
 
 
 def tilt(z: np.ndarray, mask: np.ndarray, transform, heading_x: np.ndarray, heading_y: np.ndarray, *,
-         cross_slope_change: float = 0.0, grade_change: float = 0.0) -> np.ndarray:
-    """The surface *z* (m) tilted on *mask* about the section's centroid (module docstring).
+         direction: np.ndarray | None = None, cross_slope_change: float = 0.0, grade_change: float = 0.0) -> np.ndarray:
+    """The surface *z* (m) with its crossfall and grade changed on *mask* (module docstring).
 
-    The section's mean heading t̂ (unit vector of the mean of the cells' headings) and
-    its left normal n̂ fix the directions; Δz = grade_change·(t̂·r) + s·cross_slope_change·(n̂·r)
-    for the offset r of each cell centre from the centroid, where s is the sign of the
-    section's least-squares slope of z along n̂, so that a positive
-    *cross_slope_change* steepens the existing crossfall (the low side goes lower).
-    Returns a new array.
+    The road's axis t̂ is the mean over the section of the cells' line direction (heading ×
+    ``direction``, so both carriageways agree), n̂ its left normal; r is a cell centre's
+    offset from the section's centroid, ``across`` = n̂·r (0 on the road's middle when the
+    section covers both directions) and ``along`` = t̂·r. Then
+
+        Δz = grade_change · along + cross_slope_change · s_side · across,
+
+    with s_side the sign of the least-squares slope ∂z/∂across of the cells on the same side
+    of the middle (across > 0 or < 0): each side's crossfall steepens (a crowned road falls
+    more to both edges; a superelevated one rotates about its middle), and Δz = 0 on the
+    middle, so the two sides stay joined. Returns a new array.
     """
     rows, cols = np.nonzero(mask)
     x = transform.c + (cols + 0.5) * transform.a
     y = transform.f + (rows + 0.5) * transform.e
-    hx, hy = np.nanmean(heading_x[mask]), np.nanmean(heading_y[mask])
+    sign = np.ones(rows.size) if direction is None else np.where(direction[rows, cols] < 0, -1.0, 1.0)
+    hx, hy = np.nanmean(heading_x[mask] * sign), np.nanmean(heading_y[mask] * sign)
     norm = math.hypot(hx, hy)
-    if not np.isfinite(norm) or norm < 1e-6:
+    if not np.isfinite(norm) or norm < 1e-3:
         raise DataFileError("the section has no travel-lane heading (operating.tif heading_x/heading_y); give a "
                             "road section, or a polygon over the travel lanes")
     tx, ty = hx / norm, hy / norm
@@ -285,15 +290,17 @@ def tilt(z: np.ndarray, mask: np.ndarray, transform, heading_x: np.ndarray, head
     along, across = tx * rx + ty * ry, nx * rx + ny * ry
     zv = z[rows, cols]
     ok = np.isfinite(zv)
+    side_sign = np.ones(rows.size)
     if cross_slope_change:
-        # the existing crossfall: least-squares slope of z along n̂ over the section (m/m)
-        a = np.column_stack([np.ones(ok.sum()), along[ok], across[ok]])
-        coef = np.linalg.lstsq(a, zv[ok], rcond=None)[0]
-        side = 1.0 if coef[2] >= 0 else -1.0
-    else:
-        side = 1.0
+        for side in (across > 0, across <= 0):
+            pick = side & ok
+            if pick.sum() < 3:
+                continue
+            a = np.column_stack([np.ones(pick.sum()), along[pick], across[pick]])
+            slope = np.linalg.lstsq(a, zv[pick], rcond=None)[0][2]
+            side_sign[side] = 1.0 if slope >= 0 else -1.0
     out = np.array(z, dtype=np.float64, copy=True)
-    out[rows, cols] = zv + grade_change * along + side * cross_slope_change * across
+    out[rows, cols] = zv + grade_change * along + cross_slope_change * side_sign * across
     return out
 
 
@@ -331,8 +338,9 @@ def edit_layer(scenario: MitigationScenario, layer: str, *, base, out, operating
             z = z + add
         if c.get("cross_slope_change") or c.get("grade_change"):
             with rasterio.open(operating) as src:
-                hx, hy = _band(src, "heading_x"), _band(src, "heading_y")
-            z = tilt(z, mask, transform, hx, hy, cross_slope_change=float(c.get("cross_slope_change", 0.0)),
+                hx, hy, direction = _band(src, "heading_x"), _band(src, "heading_y"), _band(src, "direction")
+            z = tilt(z, mask, transform, hx, hy, direction=direction,
+                     cross_slope_change=float(c.get("cross_slope_change", 0.0)),
                      grade_change=float(c.get("grade_change", 0.0)))
         edits[first] = z
     elif layer in ("mpd_mm", "mannings_n"):
