@@ -125,11 +125,21 @@ def runs(tmp_path_factory):
     return a / "results" / "demo", b / "results" / "demo"
 
 
+def _content(path: Path, run_root: Path) -> dict:
+    """raster_content with the run's own folder written as <run>: the two runs sit in two
+    folders, and fleet.json's ``source`` (copied into potential.tif's tags) is absolute
+    (docs/reliability.md §4, provenance)."""
+    content = raster_content(path)
+    content["tags"] = {k: v.replace(str(run_root), "<run>") for k, v in content["tags"].items()}
+    return content
+
+
 def test_work_rasters_after_resume_equal_the_uninterrupted_run(runs):
     ra, rb = runs
     work = sorted(p.relative_to(ra) for p in (ra / "work").rglob("*.tif"))
     assert len(work) > 10 and work == sorted(p.relative_to(rb) for p in (rb / "work").rglob("*.tif"))
-    assert [str(p) for p in work if raster_content(ra / p) != raster_content(rb / p)] == []
+    root_a, root_b = ra.parents[1], rb.parents[1]
+    assert [str(p) for p in work if _content(ra / p, root_a) != _content(rb / p, root_b)] == []
 
 
 def test_delivered_files_after_resume_are_the_same_bytes(runs):
