@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 import time
-from pathlib import Path
 
 import click
 
@@ -71,80 +70,16 @@ def command(rasters, like, class_specs, wet_hours, annual_rainfall, hours_table,
     JSON summary: hours and rain per class, the annual rainfall they add up to, the
     duration used and why, and the assumptions.
     """
-    from hydrorisk_gis.errors import InvalidArgumentError
-    from hydrorisk_gis.io.atomic import check_writable
-    from hydrorisk_gis.io.noaa import NOAA_NAME, group_by_duration, read_frequency_set
-    from hydrorisk_gis.io.rasters import read_grid_spec, require_projected_metres
-    from hydrorisk_gis.ops.blocks import parse_scheduler
-    from hydrorisk_gis.ops.rain import (ClimateValue, parse_class, pavement_tc_factor, rain_classes_raster,
-                                        select_duration, site_intensity_mm_h)
+    from hydrorisk_gis.ops.rain import run_rain_classes
 
     t0 = time.perf_counter()
-    check_writable(output, json_path)
-    runner = parse_scheduler(scheduler, workers=workers, memory_limit=memory_limit)
-    grid = read_grid_spec(like, what="working-grid raster (--like)")
-    require_projected_metres(grid.crs, where=f"working-grid raster '{like}'")
-    classes = [parse_class(s) for s in class_specs]
-    hours = None
-    grids = meta = selection = None
-    annual = None if annual_rainfall is None else ClimateValue(annual_rainfall, option="--annual-rainfall-mm")
-    if hours_table:
-        hours = {}
-        for item in hours_table:
-            name, _, value = item.partition("=")
-            try:
-                hours[name] = float(value)
-            except ValueError:
-                raise InvalidArgumentError(f"--hours-table '{item}' must be NAME=HOURS, e.g. light=600") from None
-    else:
-        if not rasters:
-            raise InvalidArgumentError("give rainfall-frequency RASTERS or --hours-table")
-        if wet_hours is None:
-            raise InvalidArgumentError("--wet-hours is required with rainfall-frequency rasters (e.g. 700 h/yr)")
-        if annual is None:
-            raise InvalidArgumentError("--annual-rainfall-mm is required with rainfall-frequency rasters: the site's "
-                                       "annual rainfall in mm/yr (e.g. a NOAA 1991-2020 climate normal) or a raster")
-        ClimateValue(wet_hours, option="--wet-hours")  # a bad value or path fails before any file is read
-        ts = None
-        if recurrence:
-            try:
-                ts = [float(v) for v in recurrence.split(",")]
-            except ValueError:
-                raise InvalidArgumentError(f"--recurrence-years '{recurrence}' must be comma-separated numbers") from None
-        if duration != "auto":
-            try:
-                float(duration)
-            except ValueError:
-                raise InvalidArgumentError(f"--duration-min must be 'auto' or minutes (e.g. 5), got '{duration}'") from None
-        tc = None
-        if routing is not None:
-            tc = pavement_tc_factor(routing, grid=grid, mannings_n=mannings_n, mask_path=mask,
-                                    percentile=tc_percentile)
-        noaa = fmt in ("auto", "noaa_asc") and all(NOAA_NAME.match(Path(p).name) for p in rasters)
-        if noaa or fmt == "noaa_asc":
-            groups = group_by_duration(list(rasters))
-            chosen, selection = select_duration(groups, mode=duration, grid=grid, tc=tc,
-                                                recurrence_years=tc_recurrence_years, crs=source_crs)
-            grids, meta = read_frequency_set(groups[chosen], fmt=fmt, recurrence_years=ts, duration_min=chosen,
-                                             quantity=quantity, units=units, crs=source_crs, series=series)
-        else:
-            grids, meta = read_frequency_set(list(rasters), fmt=fmt, recurrence_years=ts,
-                                             duration_min=None if duration == "auto" else float(duration),
-                                             quantity=quantity, units=units, crs=source_crs, series=series)
-            selection = {"mode": "fixed", "duration_min": meta["duration_min"],
-                         "durations_available_min": [meta["duration_min"]],
-                         "reason": f"the duration of the {fmt} rasters given (--duration-min {meta['duration_min']:g})"}
-            if tc is not None:
-                match = [g for g in grids if abs(g.recurrence_years - tc_recurrence_years) < 1e-9]
-                if match:
-                    intensity = site_intensity_mm_h(match[0], grid)
-                    selection.update(tc_statistic=f"p{tc['percentile']:g} of the pavement cells' kinematic-wave t_c",
-                                     tc=tc, tc_recurrence_years=tc_recurrence_years,
-                                     candidates=[{"duration_min": meta["duration_min"], "intensity_mm_h": intensity,
-                                                  "tc_min": tc["factor_min"] * intensity ** -0.4}])
-    summary = rain_classes_raster(output, json_path, grid=grid, classes=classes, grids=grids, source_meta=meta,
-                                  wet_hours=wet_hours, annual_rainfall_mm=annual, hours_per_year=hours,
-                                  duration_selection=selection, block_rows=block_rows, scheduler=runner)
+    summary = run_rain_classes(rasters=rasters, like=like, class_specs=class_specs, output=output, json_path=json_path,
+                               wet_hours=wet_hours, annual_rainfall_mm=annual_rainfall, hours_table=hours_table,
+                               fmt=fmt, recurrence=recurrence, duration=duration, routing=routing,
+                               mannings_n=mannings_n, mask=mask, tc_percentile=tc_percentile,
+                               tc_recurrence_years=tc_recurrence_years, quantity=quantity, units=units, series=series,
+                               source_crs=source_crs, block_rows=block_rows, workers=workers, scheduler=scheduler,
+                               memory_limit=memory_limit)
     means = ", ".join(f"{c['name']} {c['hours_per_year']:.3g} h" for c in summary["classes"])
     extra = ""
     if summary["method"] == "frequency":

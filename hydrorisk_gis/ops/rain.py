@@ -60,7 +60,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["HOURS_PER_YEAR", "RainClass", "parse_class", "validate_classes", "exceedance_rates", "fit_rain_climate",
            "class_probabilities", "class_climate", "hours_table_probabilities", "resample_onto", "ClimateValue",
-           "pavement_tc_factor", "select_duration", "rain_classes_raster"]
+           "pavement_tc_factor", "select_duration", "rain_classes_raster", "run_rain_classes"]
 
 #: Published NOAA Atlas 14 durations a pavement's t_c is compared with (minutes).
 NOAA_SHORT_DURATIONS_MIN = (5.0, 10.0, 15.0, 30.0, 60.0)
@@ -687,3 +687,111 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
     summary["wall_s"] = time.perf_counter() - t0
     write_json(json_path, summary)
     return summary
+
+
+def run_rain_classes(*, rasters=(), like, class_specs, output, json_path, wet_hours=None, annual_rainfall_mm=None,
+                     hours_table=(), fmt: str = "auto", recurrence=None, duration="auto", routing=None,
+                     mannings_n="0.015", mask=None, tc_percentile: float = 90.0, tc_recurrence_years: float = 2.0,
+                     quantity: str = "depth", units=None, series=None, source_crs=None, block_rows: int = 512,
+                     workers=None, scheduler=None, memory_limit=None) -> dict:
+    """The ``rain-classes`` stage: P(W|S) per cell from rainfall-frequency rasters or an hours table.
+
+    Parameters
+    ----------
+    rasters : sequence of paths
+        Rainfall-frequency rasters (NOAA Atlas 14 .asc, one GeoTIFF per interval, or one
+        multi-band file); empty with ``hours_table``.
+    like : path
+        Raster on the working grid (projected, metres); the output takes its grid.
+    class_specs : sequence of str
+        ``NAME:LOWER:UPPER[:REP]`` rain classes in mm/h, lowest first (:func:`parse_class`).
+    output, json_path : path
+        The probability raster (bands p_dry, p_<class>) and its JSON summary.
+    wet_hours, annual_rainfall_mm : str or None
+        Hours of rain per year H(0+) (h/yr) and annual rainfall (mm/yr): numbers or rasters.
+    hours_table : sequence of str
+        ``NAME=HOURS`` (h/yr per class) instead of rasters.
+    fmt, recurrence, duration, quantity, units, series, source_crs
+        How to read the rasters: format, comma-separated recurrence intervals (years),
+        ``"auto"`` or a duration (min), depth/intensity, their unit, pds/ams, CRS of files without one.
+    routing, mannings_n, mask, tc_percentile, tc_recurrence_years
+        Time-of-concentration inputs for ``duration="auto"`` (routing.tif, Manning's n
+        (s/m^(1/3)), pavement mask, percentile (%), recurrence interval (years)).
+    block_rows, workers, scheduler, memory_limit
+        Block size (rows) and the scheduler options (:func:`hydrorisk_gis.ops.blocks.parse_scheduler`).
+
+    Returns
+    -------
+    dict
+        The summary of :func:`rain_classes_raster` (also written to ``json_path``).
+    """
+    from hydrorisk_gis.io.atomic import check_writable
+    from hydrorisk_gis.io.noaa import NOAA_NAME, group_by_duration, read_frequency_set
+    from hydrorisk_gis.io.rasters import require_projected_metres
+    from hydrorisk_gis.ops.blocks import parse_scheduler
+
+    check_writable(output, json_path)
+    runner = parse_scheduler(scheduler, workers=workers, memory_limit=memory_limit)
+    grid = read_grid_spec(like, what="working-grid raster (--like)")
+    require_projected_metres(grid.crs, where=f"working-grid raster '{like}'")
+    classes = [parse_class(s) for s in class_specs]
+    hours = None
+    grids = meta = selection = None
+    annual = None if annual_rainfall_mm is None else ClimateValue(annual_rainfall_mm, option="--annual-rainfall-mm")
+    if hours_table:
+        hours = {}
+        for item in hours_table:
+            name, _, value = item.partition("=")
+            try:
+                hours[name] = float(value)
+            except ValueError:
+                raise InvalidArgumentError(f"--hours-table '{item}' must be NAME=HOURS, e.g. light=600") from None
+    else:
+        if not rasters:
+            raise InvalidArgumentError("give rainfall-frequency RASTERS or --hours-table")
+        if wet_hours is None:
+            raise InvalidArgumentError("--wet-hours is required with rainfall-frequency rasters (e.g. 700 h/yr)")
+        if annual is None:
+            raise InvalidArgumentError("--annual-rainfall-mm is required with rainfall-frequency rasters: the site's "
+                                       "annual rainfall in mm/yr (e.g. a NOAA 1991-2020 climate normal) or a raster")
+        ClimateValue(wet_hours, option="--wet-hours")  # a bad value or path fails before any file is read
+        ts = None
+        if recurrence:
+            try:
+                ts = [float(v) for v in recurrence.split(",")]
+            except ValueError:
+                raise InvalidArgumentError(f"--recurrence-years '{recurrence}' must be comma-separated numbers") from None
+        if duration != "auto":
+            try:
+                float(duration)
+            except ValueError:
+                raise InvalidArgumentError(f"--duration-min must be 'auto' or minutes (e.g. 5), got '{duration}'") from None
+        tc = None
+        if routing is not None:
+            tc = pavement_tc_factor(routing, grid=grid, mannings_n=mannings_n, mask_path=mask,
+                                    percentile=tc_percentile)
+        noaa = fmt in ("auto", "noaa_asc") and all(NOAA_NAME.match(Path(p).name) for p in rasters)
+        if noaa or fmt == "noaa_asc":
+            groups = group_by_duration(list(rasters))
+            chosen, selection = select_duration(groups, mode=duration, grid=grid, tc=tc,
+                                                recurrence_years=tc_recurrence_years, crs=source_crs)
+            grids, meta = read_frequency_set(groups[chosen], fmt=fmt, recurrence_years=ts, duration_min=chosen,
+                                             quantity=quantity, units=units, crs=source_crs, series=series)
+        else:
+            grids, meta = read_frequency_set(list(rasters), fmt=fmt, recurrence_years=ts,
+                                             duration_min=None if duration == "auto" else float(duration),
+                                             quantity=quantity, units=units, crs=source_crs, series=series)
+            selection = {"mode": "fixed", "duration_min": meta["duration_min"],
+                         "durations_available_min": [meta["duration_min"]],
+                         "reason": f"the duration of the {fmt} rasters given (--duration-min {meta['duration_min']:g})"}
+            if tc is not None:
+                match = [g for g in grids if abs(g.recurrence_years - tc_recurrence_years) < 1e-9]
+                if match:
+                    intensity = site_intensity_mm_h(match[0], grid)
+                    selection.update(tc_statistic=f"p{tc['percentile']:g} of the pavement cells' kinematic-wave t_c",
+                                     tc=tc, tc_recurrence_years=tc_recurrence_years,
+                                     candidates=[{"duration_min": meta["duration_min"], "intensity_mm_h": intensity,
+                                                  "tc_min": tc["factor_min"] * intensity ** -0.4}])
+    return rain_classes_raster(output, json_path, grid=grid, classes=classes, grids=grids, source_meta=meta,
+                               wet_hours=wet_hours, annual_rainfall_mm=annual, hours_per_year=hours,
+                               duration_selection=selection, block_rows=block_rows, scheduler=runner)
