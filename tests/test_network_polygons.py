@@ -178,7 +178,7 @@ def test_polygons_with_centrelines_give_the_footprint_only(tmp_path):
 
 
 def test_rut_profiles_follow_the_derived_centrelines(tmp_path):
-    from hydrorisk_gis.commands.surface import _centrelines_for_ruts
+    from hydrorisk_gis.ops.surface_run import centrelines_for_ruts as _centrelines_for_ruts
 
     grid, _ = grid_and_surface(tmp_path)
     path = write_polygons(tmp_path, [shapely.box(X0, Y0 + 0.1, X0 + 100.0, Y0 + 7.3)])
