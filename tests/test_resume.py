@@ -153,7 +153,7 @@ def test_delivered_files_after_resume_are_the_same_bytes(runs):
 def test_geopackage_after_resume_equals_the_uninterrupted_run(runs):
     ra, rb = runs
     ta, tb = gpkg_tables(ra / "risk.gpkg"), gpkg_tables(rb / "risk.gpkg")
-    assert ta.keys() == tb.keys() and all(ta[n] for n in ("segments", "hotspots"))
+    assert ta.keys() == tb.keys() and ta["segments"]  # (the 100 m corridor may hold no hotspot)
     assert [n for n in ta if ta[n] != tb[n]] == []
     assert volatile_values(ra / "risk.gpkg") == volatile_values(rb / "risk.gpkg")
 
