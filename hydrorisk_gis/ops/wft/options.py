@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from hydrorisk_gis.errors import DataFileError, InvalidArgumentError
+from hydrorisk_gis.io.contracts import WFT
 from hydrorisk_gis.io.rasters import GridSpec, open_raster, read_grid_spec, require_projected_metres, require_same_grid
 from hydrorisk_gis.io.windows import RasterOrScalar, read_window
 from hydrorisk_gis.kernels import sheetflow
@@ -49,7 +50,7 @@ DEFAULT_HYBRID_MAX_WINDOW_CELLS = 40_000
 DEFAULT_PONDED_MIN_MM = 10.0
 #: Bands that follow ``wft_mm`` (and the velocity) in WFT.tif: the routing's ponded depth
 #: (mm) and the pond flag (1 where it exceeds ``ponded_min_mm``, else 0).
-PONDED_BANDS = ("ponded_depth_mm", "ponded")
+PONDED_BANDS = WFT.names[-2:]  # ("ponded_depth_mm", "ponded"), the last two bands of the contract
 #: Units of the bands the solvers write.
 BAND_UNITS = {"wft_mm": "mm", "velocity_x_m_s": "m/s", "velocity_y_m_s": "m/s", "water_depth_m": "m",
               "ponded_depth_mm": "mm"}

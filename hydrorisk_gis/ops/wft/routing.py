@@ -29,6 +29,7 @@ import numpy as np
 import rasterio
 
 from hydrorisk_gis.errors import DataFileError, InvalidArgumentError
+from hydrorisk_gis.io.contracts import ROUTING
 from hydrorisk_gis.io.rasters import GridSpec, open_raster, require_same_grid
 from hydrorisk_gis.io.windows import WindowWriter, read_window_bands
 from hydrorisk_gis.kernels import dinf, fill, sheetflow
@@ -40,8 +41,7 @@ from hydrorisk_gis.ops.wft.options import GDAL_CACHE_MB, SurfaceInput, WftJob
 log = logging.getLogger(__name__)
 
 #: Bands of ``routing.tif`` (docs/architecture.md), in file order.
-ROUTING_BANDS = ("filled_z_m", "ponded_depth_m", "sca_m", "slope", "flow_dir_rad", "flowpath_length_m",
-                 "flowpath_mean_slope", "min_slope_flag")
+ROUTING_BANDS = ROUTING.names  # the file's contract (io.contracts), in band order
 
 
 @dataclass
