@@ -13,7 +13,7 @@ the test light):
    reads in full; no ``risk.gpkg``); ``--unlock`` (a killed Snakemake leaves its lock on
    the folder), then rerun with ``--rerun-incomplete`` to the end;
 3. in B again, the package job forced (``--forcerun package``) and killed the same way
-   while it writes; no ``risk.gpkg`` remains; ``--unlock``, rerun with ``--rerun-incomplete``.
+   as soon as its GeoPackage temporary exists (mid-write); no ``risk.gpkg`` remains; ``--unlock``, rerun with ``--rerun-incomplete``.
 
 Then B's outputs equal A's: the work rasters by content (pixels bit for bit, grid,
 bands, tags), the delivered Cloud-Optimized GeoTIFFs and the CSV tables byte for byte,
@@ -62,8 +62,9 @@ def _run(cwd: Path, *extra: str) -> str:
     return proc.stdout + proc.stderr
 
 
-def _run_and_kill(cwd: Path, rule: str, *extra: str, delay_s: float = 1.0) -> str:
-    """Start the workflow, SIGKILL its process group *delay_s* after Snakemake starts a *rule* job."""
+def _run_and_kill(cwd: Path, rule: str, *extra: str, delay_s: float = 1.0, partial: str | None = None) -> str:
+    """Start the workflow, SIGKILL its process group *delay_s* after Snakemake starts a *rule* job
+    (or, with *partial*, as soon as a file matching that glob under *cwd* exists: mid-write)."""
     proc = subprocess.Popen(_args(*extra), cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env=_env(), start_new_session=True)
     seen, started = [], None
@@ -72,7 +73,9 @@ def _run_and_kill(cwd: Path, rule: str, *extra: str, delay_s: float = 1.0) -> st
     deadline = time.monotonic() + 3600
     try:
         while time.monotonic() < deadline:
-            if started is not None and time.monotonic() - started >= delay_s:
+            if started is not None and partial is None and time.monotonic() - started >= delay_s:
+                break
+            if started is not None and partial is not None and list(cwd.glob(partial)):
                 break
             if not selector.select(timeout=0.1):
                 continue
@@ -116,8 +119,8 @@ def runs(tmp_path_factory):
     log = _run(b, "--rerun-incomplete")
     assert "rule wft:" in log or "localrule wft:" in log
 
-    _run_and_kill(b, "package", "--forcerun", "package", delay_s=1.5)
-    assert not (b / TARGET).exists(), "the package job finished before the kill: lower delay_s"
+    _run_and_kill(b, "package", "--forcerun", "package", partial="results/demo/.risk.*.partial.gpkg")
+    assert not (b / TARGET).exists(), "the package job finished before the kill"
     _assert_nothing_looks_finished_but_is_not(b)
     _run(b, "--unlock")
     log = _run(b, "--rerun-incomplete")
