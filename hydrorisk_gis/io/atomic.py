@@ -100,10 +100,11 @@ def check_writable(*paths: str | os.PathLike | None) -> None:
 
 
 def _remove_stale_temporaries(path: Path, suffix: str) -> None:
-    """Remove what a killed writer of *path* left (``.<stem>.<random>.partial<suffix>`` and its
-    ``.aux.xml``): a SIGKILL skips the clean-up below, and a rerun writes *path* again."""
+    """Remove what a killed writer of *path* left (``.<stem>.<random>.partial<suffix>``, its
+    ``.aux.xml`` and SQLite journals): a SIGKILL skips the clean-up below, and a rerun writes *path* again."""
     pattern = f".{glob.escape(path.stem)}.*.partial{glob.escape(suffix)}"
-    for leftover in [*path.parent.glob(pattern), *path.parent.glob(pattern + ".aux.xml")]:
+    extras = (".aux.xml", "-journal", "-wal", "-shm")  # GDAL's sidecar, SQLite's (GeoPackage) journals
+    for leftover in [*path.parent.glob(pattern), *(p for x in extras for p in path.parent.glob(pattern + x))]:
         if leftover.is_dir():
             shutil.rmtree(leftover, ignore_errors=True)
         else:
