@@ -76,10 +76,7 @@ def test_no_import_from_a_lower_layer_to_a_higher_one():
 
 #: private names taken across modules that are known and still to be made public (17 Dec 2026):
 #: (importing module, module, name). A new one fails the test; remove a row when it is fixed.
-KNOWN_PRIVATE = {
-    ("hydrorisk_gis.ops.uncertainty", "hydrorisk_gis.ops.calibrate_run", "_band_rows"),
-    ("hydrorisk_gis.ops.uncertainty", "hydrorisk_gis.ops.calibrate_run", "_resolve_stored"),
-}
+KNOWN_PRIVATE: set[tuple[str, str, str]] = set()
 
 
 def test_no_module_takes_another_modules_private_names():

@@ -11,6 +11,7 @@ in :mod:`hydrorisk_gis.ops.calibrate`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -42,7 +43,7 @@ def run_paths(run_dir) -> dict:
     return paths
 
 
-def _resolve_stored(path, work):
+def resolve_stored(path, work):
     """A path stored in potential.tif (relative to the run's working folder) found from here."""
     from pathlib import Path
 
@@ -58,7 +59,18 @@ def _resolve_stored(path, work):
                         "calibration from the folder the workflow ran in, or rerun `hydrorisk potential`")
 
 
-def _band_rows(src, name: str, r0: int, nr: int, path) -> np.ndarray:
+def stored_inputs(inputs, work, *, scenarios):
+    """*inputs* (read from potential.tif) with every recorded file found from here and only *scenarios*."""
+    return dataclasses.replace(
+        inputs, operating=resolve_stored(inputs.operating, work), surface=resolve_stored(inputs.surface, work),
+        mpd=resolve_stored(inputs.mpd, work),
+        wft_classes=[dataclasses.replace(w, path=None if w.path is None else resolve_stored(w.path, work))
+                     for w in inputs.wft_classes],
+        scenarios=list(scenarios))
+
+
+def band_rows(src, name: str, r0: int, nr: int, path) -> np.ndarray:
+    """Rows r0 .. r0 + nr of the band *name* of an open raster, float64, flattened; NaN where masked."""
     from rasterio.windows import Window
 
     names = [d or "" for d in src.descriptions]
@@ -96,7 +108,6 @@ def exposure_table_from_run(run_dir, *, years: float, part: str = "wet", scenari
     segments : geopandas.GeoDataFrame
         The run's segments with ``group`` (−1: no traffic or no cell, not calibrated).
     """
-    import dataclasses
 
     import geopandas as gpd
     import pandas as pd
@@ -119,12 +130,7 @@ def exposure_table_from_run(run_dir, *, years: float, part: str = "wet", scenari
     scenario = scenario or names[0]
     if scenario not in names:
         raise InvalidArgumentError(f"scenario '{scenario}' is not one of the run's {names}")
-    inputs = dataclasses.replace(
-        inputs, operating=_resolve_stored(inputs.operating, work), surface=_resolve_stored(inputs.surface, work),
-        mpd=_resolve_stored(inputs.mpd, work),
-        wft_classes=[dataclasses.replace(w, path=None if w.path is None else _resolve_stored(w.path, work))
-                     for w in inputs.wft_classes],
-        scenarios=[sc for sc in inputs.scenarios if sc.name == scenario])
+    inputs = stored_inputs(inputs, work, scenarios=[sc for sc in inputs.scenarios if sc.name == scenario])
     from hydrorisk_gis.io.rasters import read_grid_spec, require_same_grid
 
     grid = read_grid_spec(inputs.surface, what="surface raster")
@@ -159,8 +165,8 @@ def exposure_table_from_run(run_dir, *, years: float, part: str = "wet", scenari
             idx = cells["index"]
             if idx.size == 0:
                 continue
-            sid = _band_rows(op, "segment_id", r0, nr, paths["operating"])[idx]
-            pw = np.stack([_band_rows(rain, f"p_{c}", r0, nr, paths["rain_classes"])[idx] for c in classes])
+            sid = band_rows(op, "segment_id", r0, nr, paths["operating"])[idx]
+            pw = np.stack([band_rows(rain, f"p_{c}", r0, nr, paths["rain_classes"])[idx] for c in classes])
             known = np.isfinite(sid) & (sid >= 0) & (sid < row_of_id.size)
             rows = np.full(sid.shape, -1, dtype=np.int64)
             rows[known] = row_of_id[sid[known].astype(np.int64)]
@@ -186,7 +192,7 @@ def exposure_table_from_run(run_dir, *, years: float, part: str = "wet", scenari
             if have_risk:
                 for i, band in enumerate(("hydroplaning_risk", "hydroplaning_risk_dry", "hydroplaning_risk_wet_grip",
                                           "hydroplaning_risk_film")):
-                    values = _band_rows(risk, band, r0, nr, paths["risk"])[idx][keep]
+                    values = band_rows(risk, band, r0, nr, paths["risk"])[idx][keep]
                     risk_sums[i] += np.bincount(rows, np.nan_to_num(values), minlength=len(segments))
     per_segment = acc.table()
     with_cells = cells_per_row > 0

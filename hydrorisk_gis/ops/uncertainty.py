@@ -222,18 +222,14 @@ def model_from_run(run_dir, *, rain_upper=None, rain_lower=None, block_rows: int
     import rasterio
 
     from hydrorisk_gis.io.rasters import read_grid_spec, require_same_grid
-    from hydrorisk_gis.ops.calibrate_run import _band_rows, _resolve_stored, run_paths
+    from hydrorisk_gis.ops.calibrate_run import band_rows, run_paths, stored_inputs
     from hydrorisk_gis.ops.potential import evaluate_cells, load_block, read_potential_inputs
 
     paths = run_paths(run_dir)
     work = paths["work"]
     inputs = read_potential_inputs(paths["potential"])
     primary = inputs.scenarios[0]
-    inputs = dataclasses.replace(
-        inputs, operating=_resolve_stored(inputs.operating, work), surface=_resolve_stored(inputs.surface, work),
-        mpd=_resolve_stored(inputs.mpd, work),
-        wft_classes=[dataclasses.replace(w, path=None if w.path is None else _resolve_stored(w.path, work))
-                     for w in inputs.wft_classes], scenarios=[primary])
+    inputs = stored_inputs(inputs, work, scenarios=[primary])
     grid = read_grid_spec(inputs.surface, what="surface raster")
     bounds = [p for p in (rain_upper, rain_lower) if p is not None]
     if len(bounds) == 1:
@@ -260,8 +256,8 @@ def model_from_run(run_dir, *, rain_upper=None, rain_lower=None, block_rows: int
             idx = block["index"]
             if idx.size == 0:
                 continue
-            sid = _band_rows(srcs[0], "segment_id", r0, nr, paths["operating"])[idx]
-            pws = [np.stack([_band_rows(s, f"p_{c}", r0, nr, s.name)[idx] for c in classes]) for s in srcs[1:]]
+            sid = band_rows(srcs[0], "segment_id", r0, nr, paths["operating"])[idx]
+            pws = [np.stack([band_rows(s, f"p_{c}", r0, nr, s.name)[idx] for c in classes]) for s in srcs[1:]]
             known = np.isfinite(sid) & (sid >= 0) & (sid < row_of_id.size)
             rows = np.full(sid.shape, -1, dtype=np.int64)
             rows[known] = row_of_id[sid[known].astype(np.int64)]
@@ -387,7 +383,7 @@ def uncertainty_run(run_dir, *, spec: UncertaintySpec, output, json_path, csv_pa
     import rasterio
 
     from hydrorisk_gis.io.atomic import atomic_output, write_json
-    from hydrorisk_gis.ops.calibrate_run import _band_rows, run_paths
+    from hydrorisk_gis.ops.calibrate_run import band_rows, run_paths
 
     spec.check()
     t0 = time.perf_counter()
@@ -405,9 +401,9 @@ def uncertainty_run(run_dir, *, spec: UncertaintySpec, output, json_path, csv_pa
     seg_ids = segments["segment_id"].to_numpy(np.int64)
     det, check = {}, {}
     with rasterio.open(paths["risk"]) as risk, rasterio.open(paths["operating"]) as op:
-        sid = _band_rows(op, "segment_id", 0, op.height, paths["operating"])
+        sid = band_rows(op, "segment_id", 0, op.height, paths["operating"])
         for part, band in (("total", "hydroplaning_risk"), ("film", "hydroplaning_risk_film")):
-            hr = _band_rows(risk, band, 0, risk.height, paths["risk"])
+            hr = band_rows(risk, band, 0, risk.height, paths["risk"])
             ok = np.isfinite(hr) & np.isfinite(sid) & (sid >= 0)
             n_ids = int(max(seg_ids.max(), np.nanmax(sid[ok]) if ok.any() else 0)) + 1
             count = np.bincount(sid[ok].astype(np.int64), minlength=n_ids)
