@@ -69,6 +69,19 @@ def stored_inputs(inputs, work, *, scenarios):
         scenarios=list(scenarios))
 
 
+def pavement_blocks(inputs, grid, block_rows: int):
+    """The row blocks of *grid* that hold lane cells: ``(first row, rows, cells)`` with *cells*
+    the potential stage's :func:`~hydrorisk_gis.ops.potential.load_block` (``cells["index"]``:
+    the lane cells' flat indices in the block), top to bottom."""
+    from hydrorisk_gis.ops.potential import load_block
+
+    for r0 in range(0, grid.height, block_rows):
+        nr = min(block_rows, grid.height - r0)
+        cells = load_block(inputs, grid, r0, nr)
+        if cells["index"].size:
+            yield r0, nr, cells
+
+
 def band_rows(src, name: str, r0: int, nr: int, path) -> np.ndarray:
     """Rows r0 .. r0 + nr of the band *name* of an open raster, float64, flattened; NaN where masked."""
     from rasterio.windows import Window
@@ -115,7 +128,7 @@ def exposure_table_from_run(run_dir, *, years: float, part: str = "wet", scenari
     from scipy import sparse
 
     from hydrorisk_gis.ops.aggregate import DAYS_PER_YEAR
-    from hydrorisk_gis.ops.potential import evaluate_cells, load_block, read_potential_inputs
+    from hydrorisk_gis.ops.potential import evaluate_cells, read_potential_inputs
 
     check_part(part)
     if group_by not in GROUP_BY:
@@ -159,12 +172,8 @@ def exposure_table_from_run(run_dir, *, years: float, part: str = "wet", scenari
     have_risk = paths["risk"].exists()
     with rasterio.open(paths["operating"]) as op, rasterio.open(paths["rain_classes"]) as rain, \
             (rasterio.open(paths["risk"]) if have_risk else _null()) as risk:
-        for r0 in range(0, grid.height, block_rows):
-            nr = min(block_rows, grid.height - r0)
-            cells = load_block(inputs, grid, r0, nr)
+        for r0, nr, cells in pavement_blocks(inputs, grid, block_rows):
             idx = cells["index"]
-            if idx.size == 0:
-                continue
             sid = band_rows(op, "segment_id", r0, nr, paths["operating"])[idx]
             pw = np.stack([band_rows(rain, f"p_{c}", r0, nr, paths["rain_classes"])[idx] for c in classes])
             known = np.isfinite(sid) & (sid >= 0) & (sid < row_of_id.size)

@@ -222,8 +222,8 @@ def model_from_run(run_dir, *, rain_upper=None, rain_lower=None, block_rows: int
     import rasterio
 
     from hydrorisk_gis.io.rasters import read_grid_spec, require_same_grid
-    from hydrorisk_gis.ops.calibrate_run import band_rows, run_paths, stored_inputs
-    from hydrorisk_gis.ops.potential import evaluate_cells, load_block, read_potential_inputs
+    from hydrorisk_gis.ops.calibrate_run import band_rows, pavement_blocks, run_paths, stored_inputs
+    from hydrorisk_gis.ops.potential import evaluate_cells, read_potential_inputs
 
     paths = run_paths(run_dir)
     work = paths["work"]
@@ -250,12 +250,8 @@ def model_from_run(run_dir, *, rain_upper=None, rain_lower=None, block_rows: int
     acc = None
     srcs = [rasterio.open(p) for p in (paths["operating"], paths["rain_classes"], *bounds)]
     try:
-        for r0 in range(0, grid.height, block_rows):
-            nr = min(block_rows, grid.height - r0)
-            block = load_block(inputs, grid, r0, nr)
+        for r0, nr, block in pavement_blocks(inputs, grid, block_rows):
             idx = block["index"]
-            if idx.size == 0:
-                continue
             sid = band_rows(srcs[0], "segment_id", r0, nr, paths["operating"])[idx]
             pws = [np.stack([band_rows(s, f"p_{c}", r0, nr, s.name)[idx] for c in classes]) for s in srcs[1:]]
             known = np.isfinite(sid) & (sid >= 0) & (sid < row_of_id.size)
