@@ -111,8 +111,6 @@ def build_report(work: str | os.PathLike, *, gpkg: str | os.PathLike, outdir: st
 
 
 def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_segments, region, html_map) -> dict:
-    import pyogrio
-
     from hydrorisk_gis.errors import DataFileError
     from hydrorisk_gis.io.atomic import read_json
     from hydrorisk_gis.io.rasters import band_names
@@ -123,7 +121,7 @@ def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_seg
     from hydrorisk_gis.report.hotspots import figure_hotspot_table, hotspot_table, write_hotspot_csv
     from hydrorisk_gis.report.html_map import build_html_map
     from hydrorisk_gis.report.maps import figure_risk_map, figure_wft_flow
-    from hydrorisk_gis.report.params import read_run_parameters
+    from hydrorisk_gis.report.params import read_gpkg_layer, read_run_parameters
     from hydrorisk_gis.report.split import figure_hr_split, wft_class_split_means
     from hydrorisk_gis.report.units import ReportUnits
 
@@ -135,12 +133,7 @@ def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_seg
     worst_path = Path(worst_cells) if explicit else work / "worst_cells.json"
     if explicit and not worst_path.is_file():
         raise DataFileError(f"worst-cell file '{worst_path}' does not exist; give the file the risk stage wrote")
-    try:
-        hotspots = pyogrio.read_dataframe(gpkg, layer="hotspots")
-    except (pyogrio.errors.DataSourceError, pyogrio.errors.DataLayerError) as exc:
-        reason = str(exc).split(";")[0]
-        raise DataFileError(f"risk GeoPackage '{gpkg}' has no readable 'hotspots' or 'run_metadata' layer ({reason}); "
-                            "give the GeoPackage `hydrorisk package` wrote (results/<region>/risk.gpkg)") from None
+    hotspots = read_gpkg_layer(gpkg, "hotspots")
     params = read_run_parameters(work, gpkg)
     units = ReportUnits(params.units)
     worst = read_json(worst_path, "worst-cell file") if worst_path.is_file() else None

@@ -198,16 +198,21 @@ def potential_metadata(path: Path) -> tuple[dict | None, dict | None]:
     return out[0], out[1]
 
 
-def run_metadata_table(gpkg: Path) -> dict[str, str]:
-    """The ``run`` rows of risk.gpkg's ``run_metadata`` as {key: value}."""
+def read_gpkg_layer(gpkg: Path, layer: str):
+    """One layer of risk.gpkg as a (Geo)DataFrame; a missing or unreadable layer is one error line."""
     import pyogrio
 
     try:
-        meta = pyogrio.read_dataframe(gpkg, layer="run_metadata")
+        return pyogrio.read_dataframe(gpkg, layer=layer)
     except (pyogrio.errors.DataSourceError, pyogrio.errors.DataLayerError) as exc:
         reason = str(exc).split(";")[0]
-        raise DataFileError(f"risk GeoPackage '{gpkg}' has no readable 'run_metadata' layer ({reason}); give the "
+        raise DataFileError(f"risk GeoPackage '{gpkg}' has no readable '{layer}' layer ({reason}); give the "
                             "GeoPackage `hydrorisk package` wrote (results/<region>/risk.gpkg)") from None
+
+
+def run_metadata_table(gpkg: Path) -> dict[str, str]:
+    """The ``run`` rows of risk.gpkg's ``run_metadata`` as {key: value}."""
+    meta = read_gpkg_layer(gpkg, "run_metadata")
     if not {"kind", "key", "value"} <= set(meta.columns):
         raise DataFileError(f"'run_metadata' of '{gpkg}' lacks the kind / key / value columns; rerun `hydrorisk "
                             "package`")
