@@ -25,10 +25,10 @@ as in :mod:`tests.test_determinism`).
 from __future__ import annotations
 
 import os
-import selectors
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -64,34 +64,42 @@ def _run(cwd: Path, *extra: str) -> str:
 
 def _run_and_kill(cwd: Path, rule: str, *extra: str, delay_s: float = 1.0, partial: str | None = None) -> str:
     """Start the workflow, SIGKILL its process group *delay_s* after Snakemake starts a *rule* job
-    (or, with *partial*, as soon as a file matching that glob under *cwd* exists: mid-write)."""
+    (or, with *partial*, as soon as a file matching that glob under *cwd* exists: mid-write).
+
+    Snakemake's log is drained by a thread, so the file system is polled every 5 ms whatever
+    the log does (a short write must not slip between two polls)."""
     proc = subprocess.Popen(_args(*extra), cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env=_env(), start_new_session=True)
-    seen, started = [], None
-    selector = selectors.DefaultSelector()
-    selector.register(proc.stderr, selectors.EVENT_READ)
+    seen: list[str] = []
+    started = threading.Event()
+
+    def drain():
+        for line in proc.stderr:
+            seen.append(line)
+            if line.strip() in (f"rule {rule}:", f"localrule {rule}:"):
+                started.set()
+
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
     deadline = time.monotonic() + 3600
     try:
-        while time.monotonic() < deadline:
-            if started is not None and partial is None and time.monotonic() - started >= delay_s:
+        while time.monotonic() < deadline and proc.poll() is None and not started.is_set():
+            time.sleep(0.005)
+        t_start = time.monotonic()
+        while time.monotonic() < deadline and proc.poll() is None:
+            if partial is None and time.monotonic() - t_start >= delay_s:
                 break
-            if started is not None and partial is not None and list(cwd.glob(partial)):
+            if partial is not None and started.is_set() and next(cwd.glob(partial), None) is not None:
                 break
-            if not selector.select(timeout=0.1):
-                continue
-            line = proc.stderr.readline()
-            if not line:
-                break  # the workflow ended before the rule started
-            seen.append(line)
-            if started is None and line.strip() in (f"rule {rule}:", f"localrule {rule}:"):
-                started = time.monotonic()
-        assert started is not None, "".join(seen)[-3000:]
-        assert proc.poll() is None, f"the workflow ended before it could be killed:\n{''.join(seen)[-3000:]}"
+            time.sleep(0.005)
+        ended = proc.poll() is not None
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the group started here: Snakemake and its job shells
         proc.wait(timeout=60)
+        reader.join(timeout=60)
         proc.stderr.close()
-    return "".join(seen)
+    assert started.is_set(), "".join(seen)[-3000:]
+    return "".join(seen) if not ended else ""
 
 
 def _assert_nothing_looks_finished_but_is_not(run: Path) -> None:
@@ -112,15 +120,22 @@ def runs(tmp_path_factory):
     b = copy_workflow(base / "b")
     (b / "light.yaml").write_text(LIGHT)
 
-    _run_and_kill(b, "wft")
+    assert _run_and_kill(b, "wft"), "the workflow ended before the wft job could be killed"
     _assert_nothing_looks_finished_but_is_not(b)
     assert not (b / TARGET).exists()
     _run(b, "--unlock")  # a killed Snakemake leaves its lock on the folder (what a user does too)
     log = _run(b, "--rerun-incomplete")
     assert "rule wft:" in log or "localrule wft:" in log
 
-    _run_and_kill(b, "package", "--forcerun", "package", partial="results/demo/.risk.*.partial.gpkg")
-    assert not (b / TARGET).exists(), "the package job finished before the kill"
+    # killed while its GeoPackage temporary exists; a job on fast cores may finish between two
+    # polls, so up to five tries (each forces the package job again)
+    for _attempt in range(5):
+        if _run_and_kill(b, "package", "--forcerun", "package", partial="results/demo/.risk.*.partial.gpkg"):
+            break
+        _run(b, "--unlock")
+    else:
+        pytest.fail("the package job finished before the kill in five tries")
+    assert not (b / TARGET).exists(), "a killed package job left risk.gpkg"
     _assert_nothing_looks_finished_but_is_not(b)
     _run(b, "--unlock")
     log = _run(b, "--rerun-incomplete")
