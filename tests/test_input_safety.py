@@ -306,3 +306,17 @@ def probe(in_ar, out_ar, *args, **kwargs):
     assert rc != 0
     assert not marker.exists()
     assert not (tmp_path / "routing.tif").exists()
+
+
+def test_every_file_placeholder_in_a_rule_reaches_the_shell_quoted():
+    """Paths come from the user's config (a DEM folder with a space, a `$` in a file name):
+    every {input...}, {output...} and {log} placeholder of the rules is `:q`-quoted, so the
+    shell sees each path as one literal argument (Snakemake quotes with shlex.quote)."""
+    import re
+
+    unquoted = [f"{path.name}:{n}: {m.group(0)}"
+                for path in sorted((REPO / "workflow" / "rules").glob("*.smk"))
+                for n, line in enumerate(path.read_text().splitlines(), start=1)
+                for m in re.finditer(r"(?<!\{)\{(input|output|log)(\.\w+)?(:\w+)?\}(?!\})", line)
+                if m.group(3) != ":q"]
+    assert not unquoted, "\n".join(unquoted)

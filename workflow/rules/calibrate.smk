@@ -33,7 +33,7 @@ rule demo_crashes:
     resources:
         mem_mb=MEM_MB["risk"],  # reads the run's rasters as the risk stage does (not measured apart)
     shell:
-        "hydrorisk demo-crashes results/{wildcards.region} -o {output.crashes} 2> {log}"
+        "hydrorisk demo-crashes results/{wildcards.region} -o {output.crashes:q} 2> {log:q}"
 
 
 rule calibrate:
@@ -63,9 +63,9 @@ rule calibrate:
     resources:
         mem_mb=MEM_MB["risk"],  # reads the run's rasters as the risk stage does (not measured apart)
     shell:
-        "hydrorisk calibrate results/{wildcards.region} --crashes {input.crashes} {params.options}"
-        " -o {output.summary} --plot {output.plot} --config-out {output.overlay} --fleet-out {output.fleet}"
-        " --groups-out {output.sections} 2> {log}"
+        "hydrorisk calibrate results/{wildcards.region} --crashes {input.crashes:q} {params.options}"
+        " -o {output.summary:q} --plot {output.plot:q} --config-out {output.overlay:q} --fleet-out {output.fleet:q}"
+        " --groups-out {output.sections:q} 2> {log:q}"
 
 
 rule calibration:

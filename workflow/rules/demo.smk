@@ -26,4 +26,4 @@ if DEMO_ON:
         benchmark:
             f"{RESULTS}/benchmarks/demo_data.tsv"
         shell:
-            "hydrorisk demo-data {params.outdir} --length-m {params.length_m} --seed {params.seed} > {log} 2>&1"
+            "hydrorisk demo-data {params.outdir} --length-m {params.length_m} --seed {params.seed} > {log:q} 2>&1"

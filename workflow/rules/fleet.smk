@@ -21,4 +21,4 @@ rule fleet:
     benchmark:
         bench_file("fleet")
     shell:
-        "hydrorisk fleet {input.table} -o {output} --alpha {params.alpha} --beta {params.beta} 2>&1 | tee {log} >&2"
+        "hydrorisk fleet {input.table:q} -o {output:q} --alpha {params.alpha} --beta {params.beta} 2>&1 | tee {log:q} >&2"

@@ -75,7 +75,7 @@ rule surface:
     shell:
         "hydrorisk surface {params.dem} {params.scans} {params.texture} --grid-crs {params.crs}"
         " --resolution-m {params.resolution_m} --extent-from {params.extent} --buffer-m {params.buffer_m}"
-        " {params.roads} {params.extra} -o {params.outdir} > {log} 2>&1"
+        " {params.roads} {params.extra} -o {params.outdir} > {log:q} 2>&1"
 
 
 rule surface_codes:
@@ -93,8 +93,8 @@ rule surface_codes:
     log:
         log_file("surface_codes"),
     shell:
-        "(printf '%s\\n' {params.codes:q} > {output.codes}"
-        " && printf '%s\\n' {params.network:q} > {output.network}) 2> {log}"
+        "(printf '%s\\n' {params.codes:q} > {output.codes:q}"
+        " && printf '%s\\n' {params.network:q} > {output.network:q}) 2> {log:q}"
 
 
 rule operating:
@@ -136,7 +136,7 @@ rule operating:
     benchmark:
         bench_file("operating")
     shell:
-        "hydrorisk operating {params.network} --surface {input.surface} -o {params.outdir} {params.layer}"
-        " {params.polygons} --network-options {input.options} {params.speed_units} --traffic {params.traffic}"
+        "hydrorisk operating {params.network} --surface {input.surface:q} -o {params.outdir} {params.layer}"
+        " {params.polygons} --network-options {input.options:q} {params.speed_units} --traffic {params.traffic}"
         " --segment-length-m {params.segment_length_m} --tangent-curvature-1-m {params.tangent}"
-        " --curvature-window-m {params.window_m} --surface-codes {input.codes} > {log} 2>&1"
+        " --curvature-window-m {params.window_m} --surface-codes {input.codes:q} > {log:q} 2>&1"

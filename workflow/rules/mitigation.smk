@@ -73,9 +73,9 @@ if MITIGATION:
         log:
             f"{MIT_LOGS}/edit_{{layer}}.log",
         shell:
-            "hydrorisk mitigation edit --scenario {params.scenario} --layer {wildcards.layer} --base {input.base}"
-            " --operating {input.operating} --segments {input.segments} --rut-depth {input.rut} -o {output}"
-            " > {log} 2>&1"
+            "hydrorisk mitigation edit --scenario {params.scenario} --layer {wildcards.layer} --base {input.base:q}"
+            " --operating {input.operating:q} --segments {input.segments:q} --rut-depth {input.rut:q} -o {output:q}"
+            " > {log:q} 2>&1"
 
     use rule route as mitigation_route with:
         input:
@@ -177,9 +177,9 @@ if MITIGATION:
         benchmark:
             f"{BENCH}/mitigation_table.tsv"
         shell:
-            "hydrorisk mitigation table --base-risk {input.base} {params.scenarios} --operating {input.operating}"
-            " --segments {input.segments} --rank-on {params.rank_on} -o {output.gpkg} --csv {output.csv}"
-            " --figure {output.figure} > {log} 2>&1"
+            "hydrorisk mitigation table --base-risk {input.base:q} {params.scenarios} --operating {input.operating:q}"
+            " --segments {input.segments:q} --rank-on {params.rank_on} -o {output.gpkg:q} --csv {output.csv:q}"
+            " --figure {output.figure:q} > {log:q} 2>&1"
 
 
 rule mitigation:

@@ -70,7 +70,7 @@ rule package:
     benchmark:
         f"{OUT}/benchmarks/package.tsv"
     shell:
-        "hydrorisk package --work {params.work} -o {output.gpkg} --rasters-dir {params.rasters} "
+        "hydrorisk package --work {params.work} -o {output.gpkg:q} --rasters-dir {params.rasters} "
         "--tables-dir {params.tables} {params.configs} --region {wildcards.region} "
         "--hotspot-on {params.hotspot_on} {params.threshold} --hotspot-min-area-m2 {params.min_area} "
-        "{params.quantile} --rank-by {params.rank_by} --units {params.units} 2> {log}"
+        "{params.quantile} --rank-by {params.rank_by} --units {params.units} 2> {log:q}"

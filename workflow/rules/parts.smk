@@ -47,8 +47,8 @@ if SPLIT:
         log:
             f"logs/{REGION}/split_plan.log",
         shell:
-            "hydrorisk split {input.network} --grid-crs {params.crs} {params.layer} {params.method}"
-            " --buffer-m {params.buffer_m} -o {output} > {log} 2>&1"
+            "hydrorisk split {input.network:q} --grid-crs {params.crs} {params.layer} {params.method}"
+            " --buffer-m {params.buffer_m} -o {output:q} > {log:q} 2>&1"
 
     rule part_network:
         input:
@@ -67,8 +67,8 @@ if SPLIT:
         log:
             log_file("part_network"),
         shell:
-            "hydrorisk split {input.network} --grid-crs {params.crs} {params.layer} --from-plan {input.plan}"
-            " --part {wildcards.part} -o {output} > {log} 2>&1"
+            "hydrorisk split {input.network:q} --grid-crs {params.crs} {params.layer} --from-plan {input.plan:q}"
+            " --part {wildcards.part} -o {output:q} > {log:q} 2>&1"
 
     _RASTER_NAMES = [
         "hydroplaning_risk",
@@ -104,6 +104,6 @@ if SPLIT:
         benchmark:
             f"{RESULTS}/benchmarks/merge.tsv"
         shell:
-            "hydrorisk merge {params.region_dir} --plan {input.plan} -o {output.gpkg} --rank-by {params.rank_by}"
+            "hydrorisk merge {params.region_dir} --plan {input.plan:q} -o {output.gpkg:q} --rank-by {params.rank_by}"
             " --hotspot-on {params.hotspot_on} --units {params.units} --gpkg-raster-max-cells {params.max_cells}"
-            " --region {params.region} > {log} 2>&1"
+            " --region {params.region} > {log:q} 2>&1"

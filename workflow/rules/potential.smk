@@ -47,8 +47,8 @@ rule potential:
     benchmark:
         bench_file("potential")
     shell:
-        "hydrorisk potential --operating {input.operating} --surface {input.surface} --mpd {input.mpd}"
-        " --fleet {input.fleet} {params.wft} {params.surface_types} {params.scenarios}"
+        "hydrorisk potential --operating {input.operating:q} --surface {input.surface:q} --mpd {input.mpd:q}"
+        " --fleet {input.fleet:q} {params.wft} {params.surface_types} {params.scenarios}"
         " --vp-model {params.vp_model} --tangent-curvature {params.tangent} {params.friction} {params.footprint}"
         " {params.speed_spread} --block-rows {params.block_rows}"
-        " --workers {threads} {params.dask} -o {output} > {log} 2>&1"
+        " --workers {threads} {params.dask} -o {output:q} > {log:q} 2>&1"

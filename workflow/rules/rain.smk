@@ -76,6 +76,6 @@ rule rain_classes:
     benchmark:
         bench_file("rain_classes")
     shell:
-        "hydrorisk rain-classes {input.rasters} --like {input.like} {params.classes} {params.source}"
-        " {params.annual} {params.tc} --workers {threads} {params.dask} -o {output.raster} --json {output.summary}"
-        " > {log} 2>&1"
+        "hydrorisk rain-classes {input.rasters:q} --like {input.like:q} {params.classes} {params.source}"
+        " {params.annual} {params.tc} --workers {threads} {params.dask} -o {output.raster:q} --json {output.summary:q}"
+        " > {log:q} 2>&1"

@@ -86,6 +86,6 @@ rule figures:
     benchmark:
         f"{OUT}/benchmarks/figures.tsv"
     shell:
-        "hydrorisk figures --work {params.work} --gpkg {input.gpkg} --worst-cells {input.worst} "
+        "hydrorisk figures --work {params.work} --gpkg {input.gpkg:q} --worst-cells {input.worst:q} "
         "--map-max-cells {params.max_cells} --map-max-segments {params.max_segments} "
-        "--region {wildcards.region} -o {params.outdir} 2> {log}"
+        "--region {wildcards.region} -o {params.outdir} 2> {log:q}"

@@ -35,8 +35,8 @@ rule risk:
     benchmark:
         bench_file("risk")
     shell:
-        "hydrorisk risk --potential {input.potential} --rain-classes {input.rain} --primary {params.primary}"
+        "hydrorisk risk --potential {input.potential:q} --rain-classes {input.rain:q} --primary {params.primary}"
         " --worst-cells {params.worst_cells} --rank-worst-by {params.rank_worst_by} --block-rows {params.block_rows}"
-        " --operating {input.operating} --surface {input.surface} --mpd {input.mpd} {params.wft}"
-        " --workers {threads} {params.dask} -o {output.risk}"
-        " --json {output.summary} --worst-cells-json {output.worst} > {log} 2>&1"
+        " --operating {input.operating:q} --surface {input.surface:q} --mpd {input.mpd:q} {params.wft}"
+        " --workers {threads} {params.dask} -o {output.risk:q}"
+        " --json {output.summary:q} --worst-cells-json {output.worst:q} > {log:q} 2>&1"

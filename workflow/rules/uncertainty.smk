@@ -40,7 +40,7 @@ if DEMO_ON:
         resources:
             mem_mb=MEM_MB["rain_classes"],  # reads the rainfall grids (not measured apart)
         shell:
-            "hydrorisk demo-rainfall-bounds {input} --bound {params.bound} -o {params.outdir} > {log} 2>&1"
+            "hydrorisk demo-rainfall-bounds {input:q} --bound {params.bound} -o {params.outdir} > {log:q} 2>&1"
 
 
 if UNC_BOUNDS and not HOURS_TABLE:
@@ -100,8 +100,8 @@ rule uncertainty_bands:
     benchmark:
         f"{BENCH}/uncertainty.tsv"
     shell:
-        "hydrorisk uncertainty {RESULTS} -o {output.gpkg} --json {output.summary} --csv {output.csv}"
-        " --figure {output.figure} {params.bounds} {params.calibration} {params.options} > {log} 2>&1"
+        "hydrorisk uncertainty {RESULTS} -o {output.gpkg:q} --json {output.summary:q} --csv {output.csv:q}"
+        " --figure {output.figure:q} {params.bounds} {params.calibration} {params.options} > {log:q} 2>&1"
 
 
 rule uncertainty:

@@ -27,8 +27,8 @@ rule route:
     benchmark:
         bench_file("route")
     shell:
-        "hydrorisk route {input.surface} -o {output.routing} {params.mask} --min-slope {params.min_slope}"
-        " --tile-size {params.tile_size} --workers {threads} > {log} 2>&1"
+        "hydrorisk route {input.surface:q} -o {output.routing:q} {params.mask} --min-slope {params.min_slope}"
+        " --tile-size {params.tile_size} --workers {threads} > {log:q} 2>&1"
 
 
 rule mannings_n:
@@ -51,8 +51,8 @@ rule mannings_n:
     benchmark:
         bench_file("mannings_n")
     shell:
-        "hydrorisk mannings-n {input.operating} -o {output.mannings_n} {params.types}"
-        " --off-lane-n {params.off_lane} > {log} 2>&1"
+        "hydrorisk mannings-n {input.operating:q} -o {output.mannings_n:q} {params.types}"
+        " --off-lane-n {params.off_lane} > {log:q} 2>&1"
 
 
 rule wft:
@@ -92,7 +92,7 @@ rule wft:
     benchmark:
         bench_file("wft_{rain_class}")
     shell:
-        "hydrorisk wft {input.surface} -o {output.wft} --intensity {params.intensity} --solver {params.solver}"
-        " {params.routing} {params.mask} --mannings-n {input.mannings_n} --mpd-mm {input.mpd}"
+        "hydrorisk wft {input.surface:q} -o {output.wft:q} --intensity {params.intensity} --solver {params.solver}"
+        " {params.routing} {params.mask} --mannings-n {input.mannings_n:q} --mpd-mm {input.mpd:q}"
         " {params.duration} --tile-size {params.tile_size} --workers {threads}"
-        " {params.velocity} --ponded-min-mm {params.ponded} {params.hybrid} {params.steady} --depth-out {output.depth} --report {output.report} > {log} 2>&1"
+        " {params.velocity} --ponded-min-mm {params.ponded} {params.hybrid} {params.steady} --depth-out {output.depth:q} --report {output.report:q} > {log:q} 2>&1"
