@@ -45,7 +45,8 @@ rule package:
         work=lambda wc: f"{out_dir(wc)}/work",
         rasters=lambda wc: f"{out_dir(wc)}/rasters",
         tables=lambda wc: f"{out_dir(wc)}/tables",
-        configs=lambda wc, input: " ".join(f"--config {f}" for f in input.config_files),
+        configs=lambda wc, input: " ".join(f"--config {shlex.quote(str(f))}" for f in input.config_files),
+        timestamp=opt("--timestamp", config.get("package", {}).get("timestamp")),
         threshold=(
             f"--hotspot-threshold {config['package']['hotspot_threshold']}"
             if config.get("package", {}).get("hotspot_threshold") is not None
@@ -73,4 +74,4 @@ rule package:
         "hydrorisk package --work {params.work} -o {output.gpkg:q} --rasters-dir {params.rasters} "
         "--tables-dir {params.tables} {params.configs} --region {wildcards.region} "
         "--hotspot-on {params.hotspot_on} {params.threshold} --hotspot-min-area-m2 {params.min_area} "
-        "{params.quantile} --rank-by {params.rank_by} --units {params.units} 2> {log:q}"
+        "{params.quantile} --rank-by {params.rank_by} --units {params.units} {params.timestamp} 2> {log:q}"

@@ -698,6 +698,15 @@ properties:
         minimum: 0
         default: 0.5
         description: Smallest hotspot kept (m2).
+      timestamp:
+        type: [string, "null"]
+        pattern: "^(@[0-9]+|[0-9]{4}-[0-9]{2}-[0-9]{2}T[0-9]{2}:[0-9]{2}:[0-9]{2}Z)$"
+        default: null
+        description: >-
+          Time stamped in risk.gpkg (gpkg_contents.last_change, style and project times,
+          created_utc): ISO 8601 UTC such as 2024-03-12T00:00:00Z, or @<seconds since 1970>.
+          null = $SOURCE_DATE_EPOCH when set, else the newest input file's time. Set it for
+          GeoPackages that are identical byte for byte across reruns of the stages.
       rank_by:
         type: string
         enum: [hr_film_p95, hr_film_max, hr_film_mean, film_exposures_per_year, hr_cell_p95, hr_max, hr_mean,
