@@ -216,6 +216,21 @@ def opt(flag, value):
     return f"{flag} {shlex.quote(str(value))}"
 
 
+def dask_options(*, tile_cols=True):
+    """The dask scheduler options of the tiled stages (config dask:), for the shell command."""
+    parts = [opt("--scheduler", config["dask"]["scheduler"]), opt("--memory-limit", config["dask"]["memory_limit"])]
+    if tile_cols:
+        parts.append(opt("--tile-cols", config["dask"]["tile_cols"]))
+    return " ".join(p for p in parts if p)
+
+
+def as_list(value):
+    """A config value that may be one item or a list (scan_classes, scan_dimension) as a list."""
+    if value is None or value == "":
+        return []
+    return list(value) if isinstance(value, list) else [value]
+
+
 def repeat(flag, values):
     """Repeat an option for each value (each value shell-quoted: config strings stay literal arguments)."""
     return " ".join(f"{flag} {shlex.quote(str(v))}" for v in values)
@@ -260,6 +275,33 @@ def escaped(pattern):
 
 
 OUT_ESC = escaped(OUT)
+
+
+# --- mitigation scenarios (workflow/rules/mitigation.smk; MITIGATION is defined there) ---
+
+def mit_file(layer):
+    """The scenario's copy of a working raster when the scenario changes it, else the run's."""
+
+    def pick(wc):
+        if layer in MITIGATION[wc.scenario].touched_layers():
+            return f"{RESULTS}/mitigation/{wc.scenario}/{layer}.tif"
+        return f"{WORK}/{layer}.tif"
+
+    return pick
+
+
+def mit_routing(wc):
+    """The scenario's routing when it changes the surface, else the run's."""
+    if "surface" in MITIGATION[wc.scenario].touched_layers():
+        return f"{RESULTS}/mitigation/{wc.scenario}/routing.tif"
+    return f"{WORK}/routing.tif"
+
+
+def mit_wft(wc):
+    """The scenario's WFT rasters when it changes surface, texture or Manning n, else the run's."""
+    if MITIGATION[wc.scenario].touched_layers() & {"surface", "mpd_mm", "mannings_n"}:
+        return [f"{RESULTS}/mitigation/{wc.scenario}/wft/wft_{name}.tif" for name in RAIN_NAMES]
+    return [wft_path(name) for name in RAIN_NAMES]
 
 
 def final_targets():

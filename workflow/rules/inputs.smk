@@ -9,13 +9,6 @@ NETWORK_OPTIONS = {
 }
 
 
-def as_list(value):
-    """A config value that may be one item or a list (scan_classes, scan_dimension) as a list."""
-    if value is None or value == "":
-        return []
-    return list(value) if isinstance(value, list) else [value]
-
-
 rule surface:
     input:
         dem=part_dems if SPLIT else DEM,  # split: the DEM tiles over the part's grid

@@ -25,29 +25,6 @@ MIT_DIR = f"{RESULTS}/mitigation/{{scenario}}"
 MIT_LOGS = f"{LOGS}/mitigation/{{scenario}}"
 
 
-def mit_file(layer):
-    """The scenario's copy of a working raster when the scenario changes it, else the run's."""
-
-    def pick(wc):
-        if layer in MITIGATION[wc.scenario].touched_layers():
-            return f"{RESULTS}/mitigation/{wc.scenario}/{layer}.tif"
-        return f"{WORK}/{layer}.tif"
-
-    return pick
-
-
-def mit_routing(wc):
-    if "surface" in MITIGATION[wc.scenario].touched_layers():
-        return f"{RESULTS}/mitigation/{wc.scenario}/routing.tif"
-    return f"{WORK}/routing.tif"
-
-
-def mit_wft(wc):
-    if MITIGATION[wc.scenario].touched_layers() & {"surface", "mpd_mm", "mannings_n"}:
-        return [f"{RESULTS}/mitigation/{wc.scenario}/wft/wft_{name}.tif" for name in RAIN_NAMES]
-    return [wft_path(name) for name in RAIN_NAMES]
-
-
 if MITIGATION:
 
     wildcard_constraints:

@@ -35,8 +35,7 @@ rule potential:
         f" --footprint-width-m {config['risk']['footprint_width_m']:g}",
         speed_spread=f"--speed-sd-kmh {config['risk']['speed_sd_kmh']:g}"
         f" --speed-quantiles {config['risk']['speed_quantiles']}",
-        dask=opt("--scheduler", config["dask"]["scheduler"]) + " " + opt("--memory-limit", config["dask"]["memory_limit"])
-        + " " + opt("--tile-cols", config["dask"]["tile_cols"]),
+        dask=dask_options(),
     threads: THREADS_POTENTIAL
     resources:
         mem_mb=MEM_MB["potential"],

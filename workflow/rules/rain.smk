@@ -65,7 +65,7 @@ rule rain_classes:
                 if x
             )
         ),
-        dask=opt("--scheduler", config["dask"]["scheduler"]) + " " + opt("--memory-limit", config["dask"]["memory_limit"]),
+        dask=dask_options(tile_cols=False),
     threads: 1
     resources:
         mem_mb=MEM_MB["rain_classes"],

@@ -23,8 +23,7 @@ rule risk:
         block_rows=config["risk"]["block_rows"],
         # from the input list, so that the paths carry the job's wildcards (a part of a split run)
         wft=lambda wildcards, input: " ".join(f"--wft {n} {p}" for n, p in zip(RAIN_NAMES, input.wft)),
-        dask=opt("--scheduler", config["dask"]["scheduler"]) + " " + opt("--memory-limit", config["dask"]["memory_limit"])
-        + " " + opt("--tile-cols", config["dask"]["tile_cols"]),
+        dask=dask_options(),
     threads: 1
     resources:
         mem_mb=MEM_MB["risk"],

@@ -33,12 +33,14 @@ if DEMO_ON:
             UNC_BOUNDS["upper"] + UNC_BOUNDS["lower"],
         params:
             bound=UNC["demo_rainfall_bound"],
-            outdir=f"{UNC_DIR}/rainfall",
+            outdir=lambda wc, output: os.path.dirname(output[0]),
         log:
             f"{LOGS}/demo_rainfall_bounds.log",
         threads: 1
         resources:
             mem_mb=MEM_MB["rain_classes"],  # reads the rainfall grids (not measured apart)
+        conda:
+            "../envs/hydrorisk.yaml"
         shell:
             "hydrorisk demo-rainfall-bounds {input:q} --bound {params.bound} -o {params.outdir} > {log:q} 2>&1"
 
@@ -85,6 +87,7 @@ rule uncertainty_bands:
     params:
         bounds=lambda wc, input: (f"--rain-upper {input.bounds[0]} --rain-lower {input.bounds[1]}" if input.bounds else ""),
         calibration=lambda wc, input: opt("--calibration", input.calibration[0] if input.calibration else None),
+        run_dir=lambda wc, input: os.path.dirname(os.path.dirname(input.potential)),  # results/<region>
         options=(
             f"--draws {UNC['draws']} --seed {UNC['seed']} --alpha-log-sd {UNC['alpha_log_sd']:g}"
             f" --beta-log-sd {UNC['beta_log_sd']:g} --fleet-concentration {UNC['fleet_concentration'] or 0:g}"
@@ -100,7 +103,7 @@ rule uncertainty_bands:
     benchmark:
         f"{BENCH}/uncertainty.tsv"
     shell:
-        "hydrorisk uncertainty {RESULTS} -o {output.gpkg:q} --json {output.summary:q} --csv {output.csv:q}"
+        "hydrorisk uncertainty {params.run_dir:q} -o {output.gpkg:q} --json {output.summary:q} --csv {output.csv:q}"
         " --figure {output.figure:q} {params.bounds} {params.calibration} {params.options} > {log:q} 2>&1"
 
 
