@@ -45,6 +45,9 @@ def test_package_and_report_rules_run_and_are_reproducible(tmp_path):
         # the path patterns common.smk defines for the package and report rules (an unsplit run)
         'OUT = "results/{region}"\nOUT_LOGS = "logs/{region}"\nOUT_ESC = "results/{{region}}"\n'
         "def out_dir(wildcards):\n    return OUT.format(**dict(wildcards.items()))\n"
+        # and common.smk's quoting of an option value for the shell
+        "import shlex\n"
+        "def opt(flag, value):\n    return '' if value in (None, '') else f'{flag} {shlex.quote(str(value))}'\n"
         f'include: "{RULES / "package.smk"}"\n'
         f'include: "{RULES / "report.smk"}"\n'
         "rule all:\n"
