@@ -19,6 +19,7 @@ import geopandas as gpd
 import numpy as np
 import pytest
 import rasterio
+from conftest import write_geotiff
 from rasterio.crs import CRS
 from rasterio.transform import Affine
 from shapely.geometry import LineString
@@ -42,12 +43,8 @@ PEAK_SLIP, WET_GRIP_MAX = 0.15, 0.5
 LANE_AADT = 5000.0
 
 
-def _write(path, bands: dict, dtype="float32"):
-    with rasterio.open(path, "w", driver="GTiff", width=NCOL, height=NROW, count=len(bands), dtype=dtype,
-                       crs=CRS_UTM, transform=TRANSFORM, nodata=np.nan) as dst:
-        for i, (name, arr) in enumerate(bands.items(), start=1):
-            dst.write(np.asarray(arr, dtype=dtype), i)
-            dst.set_band_description(i, name)
+def _write(path, bands, dtype="float32"):
+    write_geotiff(path, bands, transform=TRANSFORM, crs=CRS_UTM, dtype=dtype)
 
 
 def _site(tmp):

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import rasterio
+from conftest import write_geotiff
 from rasterio.crs import CRS
 from rasterio.transform import Affine
 from scipy import integrate
@@ -117,11 +118,7 @@ TRANSFORM = Affine(RES, 0.0, X0, 0.0, -RES, Y0)
 
 
 def _write(path, bands, dtype="float32"):
-    with rasterio.open(path, "w", driver="GTiff", width=NCOL, height=NROW, count=len(bands), dtype=dtype,
-                       crs=CRS_UTM, transform=TRANSFORM, nodata=np.nan) as dst:
-        for i, (name, arr) in enumerate(bands.items(), start=1):
-            dst.write(np.asarray(arr, dtype=dtype), i)
-            dst.set_band_description(i, name)
+    write_geotiff(path, bands, transform=TRANSFORM, crs=CRS_UTM, dtype=dtype)
 
 
 def _run(tmp):
