@@ -37,14 +37,17 @@ def gtiff_profile(grid: "GridSpec", count: int, *, dtype: str = "float32", nodat
                   always_tiled: bool = False) -> dict:
     """rasterio creation profile of a package GeoTIFF on *grid* (:data:`GTIFF_OPTIONS`).
 
-    Integer types get the horizontal predictor (2); grids smaller than one 256 × 256
-    tile in either direction are written striped instead of tiled, unless
-    *always_tiled* (GDAL then pads the edge tiles).
+    Integer types get the horizontal predictor (2). Grids smaller than one 256 × 256
+    tile in both directions are written striped instead of tiled, unless *always_tiled*;
+    every other grid is tiled, GDAL padding the edge tiles. A long thin grid (a straight
+    corridor's box, 120 rows by 64 000 columns at 16 km) must be tiled: its strips would
+    span the whole width, and every window a stage reads or writes would decode and
+    re-encode whole strips, so the cost of a pass would grow with the width squared.
     """
     options = dict(GTIFF_OPTIONS)
     if not np.issubdtype(np.dtype(dtype), np.floating):
         options["predictor"] = 2
-    if not always_tiled and (grid.width < 256 or grid.height < 256):
+    if not always_tiled and grid.width < 256 and grid.height < 256:
         options["tiled"] = False
         options.pop("blockxsize")
         options.pop("blockysize")

@@ -186,7 +186,8 @@ class WindowWriter:
         options = dict(GTIFF_OPTIONS, NUM_THREADS="ALL_CPUS", ZLEVEL=1, INTERLEAVE="BAND")
         block = 256 if self.tile_size % 256 == 0 else (self.tile_size if self.tile_size % 16 == 0 else 256)
         block = min(block, MAX_BLOCK)
-        if self.grid.width < block or self.grid.height < block:
+        if self.grid.width < block and self.grid.height < block:  # else tiled: strips of a long thin
+            # grid span its width, and each window would decode whole strips (rasters.gtiff_profile)
             options["tiled"] = False
             options.pop("blockxsize")
             options.pop("blockysize")
