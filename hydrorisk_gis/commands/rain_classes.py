@@ -13,7 +13,8 @@ from hydrorisk_gis.commands import options
 @click.command(name="rain-classes")
 @click.argument("rasters", nargs=-1, type=click.Path(dir_okay=False))
 @click.option("--like", "like", required=True, type=click.Path(dir_okay=False),
-              help="Raster on the working grid (e.g. work/surface.tif); the output takes its grid.")
+              help="Raster on the working grid (e.g. work/surface.tif); the output takes its grid, and only the "
+                   "cells where its band 1 has a value (the road footprint) are computed, the others are nodata.")
 @click.option("--class", "class_specs", multiple=True, required=True, metavar="NAME:LOWER:UPPER[:REP]",
               help="Rain class in mm/h, lowest first; UPPER 'inf' for the top class (then REP is required). "
                    "REP (representative intensity) defaults to UPPER.")
@@ -66,9 +67,10 @@ def command(rasters, like, class_specs, wet_hours, annual_rainfall, hours_table,
     14 .asc grids as published (one or more durations), a GeoTIFF per interval, or one
     multi-band file — in any CRS. Below the most frequent tabulated event the hours
     per year at each intensity are fitted to the wet hours and the annual rainfall
-    (DESIGN §7.1). Writes OUTPUT (bands p_dry, p_<class>) on the grid of --like and a
-    JSON summary: hours and rain per class, the annual rainfall they add up to, the
-    duration used and why, and the assumptions.
+    (DESIGN §7.1). Writes OUTPUT (bands p_dry, p_<class>) on the grid of --like, on
+    the cells where --like has a value (NaN elsewhere), and a JSON summary over those
+    cells (the road's climate): hours and rain per class, the annual rainfall they add
+    up to, the duration used and why, and the assumptions.
     """
     from hydrorisk_gis.ops.rain import run_rain_classes
 
@@ -85,6 +87,7 @@ def command(rasters, like, class_specs, wet_hours, annual_rainfall, hours_table,
     if summary["method"] == "frequency":
         extra = (f"; {summary['duration_min']:g}-min rasters, rain {summary['implied_annual_rainfall_mm']:.0f} of "
                  f"{summary['annual_rainfall_mm']:.0f} mm/yr")
-    click.echo(f"rain-classes: {summary['cells']} cells, p_dry {summary['dry']['mean_probability']:.4f}, {means}"
+    click.echo(f"rain-classes: {summary['cells']} cells ({summary['footprint_cells']} computed: the footprint of "
+               f"--like), p_dry {summary['dry']['mean_probability']:.4f}, {means}"
                f"{extra}; {time.perf_counter() - t0:.1f} s -> {output}", err=True)
     sys.stderr.flush()

@@ -279,9 +279,9 @@ class RainClimate:
         return bottom - top + self.rainfall_below_mm(upper_mm_h) - self.rainfall_below_mm(lower_mm_h)
 
 
-def _cell_label(index, row_offset: int) -> str:
+def _cell_label(index, row_offset: int, col_offset: int = 0) -> str:
     if len(index) == 2:
-        return f"working-grid row {index[0] + row_offset}, column {index[1]}"
+        return f"working-grid row {index[0] + row_offset}, column {index[1] + col_offset}"
     if len(index) == 0:
         return "the cell"
     return f"cell {tuple(int(i) for i in index)}"
@@ -341,7 +341,7 @@ def _invert_link(log_ratio: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 def fit_rain_climate(table_mm_h, rate_per_yr, *, duration_h: float, wet_hours, annual_rainfall_mm,
-                     row_offset: int = 0) -> RainClimate:
+                     row_offset: int = 0, col_offset: int = 0) -> RainClimate:
     """Fit the link of every cell to H(0⁺) = W, H(I_1) = λ_1·d and ∫ H dI = R.
 
     Parameters
@@ -357,8 +357,8 @@ def fit_rain_climate(table_mm_h, rate_per_yr, *, duration_h: float, wet_hours, a
         Hours of rain per year, W.
     annual_rainfall_mm : float or ndarray (*cells)
         Annual rainfall R (mm/yr), e.g. a 1991–2020 climate normal.
-    row_offset : int
-        Added to the row in error messages (row blocks of a working grid).
+    row_offset, col_offset : int
+        Added to the row and column in error messages (tiles of a working grid).
 
     Raises
     ------
@@ -385,7 +385,8 @@ def fit_rain_climate(table_mm_h, rate_per_yr, *, duration_h: float, wet_hours, a
     h1 = float(lam[0] * duration_h)
 
     def first_bad(bad):
-        return _cell_label(tuple(int(v[0]) for v in np.nonzero(bad)) if len(shape) else (), row_offset)
+        return _cell_label(tuple(int(v[0]) for v in np.nonzero(bad)) if len(shape) else (), row_offset,
+                           col_offset)
 
     bad = valid & ~(wet > h1)
     if np.any(bad):
@@ -418,7 +419,7 @@ def fit_rain_climate(table_mm_h, rate_per_yr, *, duration_h: float, wet_hours, a
     if np.any(bad):
         k = tuple(int(v[0]) for v in np.nonzero(bad)) if len(shape) else ()
         raise ConfigError(
-            f"annual rainfall {float(rain[k]):g} mm/yr at {_cell_label(k, row_offset)} cannot be met with "
+            f"annual rainfall {float(rain[k]):g} mm/yr at {_cell_label(k, row_offset, col_offset)} cannot be met with "
             f"{float(wet[k]):g} wet hours and the frequency tail: they allow {float(lowest[k]):.0f}-{float(highest[k]):.0f} "
             f"mm/yr ({h1:g} h/yr at >= {float(i1[k]):.1f} mm/h, the most frequent tabulated event, carrying "
             f"{float(tail[k]):.0f} mm above it); check rain.annual_rainfall_mm (mm per year, a climate normal) and "
@@ -433,7 +434,7 @@ def fit_rain_climate(table_mm_h, rate_per_yr, *, duration_h: float, wet_hours, a
         if np.any(bad):
             k = tuple(int(v[0]) for v in np.nonzero(bad)) if len(shape) else ()
             raise ConfigError(
-                f"annual rainfall {float(rain[k]):g} mm/yr at {_cell_label(k, row_offset)} is too close to the limits "
+                f"annual rainfall {float(rain[k]):g} mm/yr at {_cell_label(k, row_offset, col_offset)} is too close to the limits "
                 f"{float(lowest[k]):.0f}-{float(highest[k]):.0f} mm/yr that {float(wet[k]):g} wet hours and the frequency "
                 f"tail allow (the link's shape would leave {SHAPE_RANGE[0]:g}-{SHAPE_RANGE[1]:g}); check "
                 "rain.annual_rainfall_mm and rain.wet_hours_per_year"

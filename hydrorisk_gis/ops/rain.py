@@ -48,19 +48,20 @@ from rasterio.warp import Resampling, reproject
 from rasterio.windows import Window
 
 from hydrorisk_gis.errors import ConfigError, DataFileError, InvalidArgumentError
-from hydrorisk_gis.io.atomic import atomic_output, write_json
+from hydrorisk_gis.io.atomic import write_json
 from hydrorisk_gis.io.noaa import FrequencyGrid
-from hydrorisk_gis.io.rasters import GridSpec, gtiff_profile, open_raster, read_grid_spec, require_same_grid
+from hydrorisk_gis.io.rasters import GridSpec, TileWriter, open_raster, read_grid_spec, require_same_grid
 from hydrorisk_gis.kernels.rain_climate import (HEC22_KINEMATIC_SI, HOURS_PER_YEAR, RainClass, RainClimate,  # noqa: F401
                                                 exceedance_rates, fit_rain_climate, kinematic_tc_min, nearest_duration,
                                                 parse_class, validate_classes)
-from hydrorisk_gis.ops.blocks import Scheduler, TileRunner, plan_tiles, run_row_blocks
+from hydrorisk_gis.ops.blocks import Scheduler, Tile, TileRunner, plan_tiles, run_row_blocks
 
 log = logging.getLogger(__name__)
 
 __all__ = ["HOURS_PER_YEAR", "RainClass", "parse_class", "validate_classes", "exceedance_rates", "fit_rain_climate",
            "class_probabilities", "class_climate", "hours_table_probabilities", "resample_onto", "ClimateValue",
-           "pavement_tc_factor", "select_duration", "rain_classes_raster", "run_rain_classes"]
+           "pavement_tc_factor", "select_duration", "rain_classes_raster", "run_rain_classes", "lattice_corner",
+           "rain_tiles", "footprint_window"]
 
 #: Published NOAA Atlas 14 durations a pavement's t_c is compared with (minutes).
 NOAA_SHORT_DURATIONS_MIN = (5.0, 10.0, 15.0, 30.0, 60.0)
@@ -146,9 +147,28 @@ def hours_table_probabilities(classes: list[RainClass], hours_per_year: dict[str
 RESAMPLE_BLOCK_CELLS = 256
 
 
+def lattice_corner(grid: GridSpec) -> tuple[int, int] | None:
+    """Lattice indices (row, column) of the grid's top-left cell, or None off the lattice.
+
+    The lattice is that of the cell size from the CRS origin (x = column × res,
+    y = −row × res); a grid of :func:`hydrorisk_gis.io.grid.working_grid` is on it.
+    """
+    t = grid.transform
+    res_x, res_y = t.a, -t.e
+    if not (t.b == 0 and t.d == 0 and res_x > 0 and res_y > 0):
+        return None
+    col0, row0 = round(t.c / res_x), round(-t.f / res_y)
+    if abs(t.c - col0 * res_x) <= 1e-9 * res_x and abs(-t.f - row0 * res_y) <= 1e-9 * res_y:
+        return row0, col0
+    return None
+
+
 def resample_onto(values: np.ndarray, src_transform, src_crs, grid: GridSpec, *, row_off: int = 0,
-                  rows: int | None = None) -> np.ndarray:
-    """Bilinear resampling of a source array onto (a row block of) the working grid.
+                  rows: int | None = None, col_off: int = 0, cols: int | None = None) -> np.ndarray:
+    """Bilinear resampling of a source array onto (a window of) the working grid.
+
+    The window is rows [row_off, row_off + rows) and columns [col_off, col_off + cols)
+    (default: to the grid's last row / column); the result has its shape.
 
     Works when the working grid is far smaller than one source cell (GDAL samples the
     source at each destination cell centre). NaN is nodata on both sides.
@@ -160,10 +180,13 @@ def resample_onto(values: np.ndarray, src_transform, src_crs, grid: GridSpec, *,
     therefore warped in blocks of :data:`RESAMPLE_BLOCK_CELLS`² cells fixed on that
     lattice (multiples of the block from the CRS origin), one warp each: a cell's
     value then depends on its place on the lattice only, not on the grid's extent or
-    the row block — the parts of a split network get the unsplit run's values bit for bit.
+    the window — the parts of a split network get the unsplit run's values bit for bit,
+    and so does a tile of the road footprint. (Off the lattice a window is warped whole,
+    so its values follow the window.)
     """
     rows = grid.height - row_off if rows is None else rows
-    out = np.full((rows, grid.width), np.nan, dtype=np.float64)
+    cols = grid.width - col_off if cols is None else cols
+    out = np.full((rows, cols), np.nan, dtype=np.float64)
     source = np.ascontiguousarray(values, dtype=np.float64)
 
     def warp(dst, dst_transform):
@@ -173,21 +196,21 @@ def resample_onto(values: np.ndarray, src_transform, src_crs, grid: GridSpec, *,
 
     t = grid.transform
     res_x, res_y = t.a, -t.e
-    col0, row0 = round(t.c / res_x), round(-t.f / res_y)  # lattice indices of the grid's corner
-    on_lattice = (t.b == 0 and t.d == 0 and res_x > 0 and res_y > 0 and abs(t.c - col0 * res_x) <= 1e-9 * res_x
-                  and abs(-t.f - row0 * res_y) <= 1e-9 * res_y)
-    if not on_lattice:
-        warp(out, t @ Affine.translation(0, row_off))
+    corner = lattice_corner(grid)
+    if corner is None:
+        warp(out, t @ Affine.translation(col_off, row_off))
         return out
+    row0, col0 = corner
     size = RESAMPLE_BLOCK_CELLS
     row0 += row_off
+    col0 += col_off
     block = np.empty((size, size), dtype=np.float64)
     for br in range(row0 // size, (row0 + rows - 1) // size + 1):
-        for bc in range(col0 // size, (col0 + grid.width - 1) // size + 1):
+        for bc in range(col0 // size, (col0 + cols - 1) // size + 1):
             block.fill(np.nan)
             warp(block, Affine(res_x, 0.0, bc * size * res_x, 0.0, -res_y, -(br * size) * res_y))
             r_lo, r_hi = max(br * size, row0), min((br + 1) * size, row0 + rows)
-            c_lo, c_hi = max(bc * size, col0), min((bc + 1) * size, col0 + grid.width)
+            c_lo, c_hi = max(bc * size, col0), min((bc + 1) * size, col0 + cols)
             out[r_lo - row0:r_hi - row0, c_lo - col0:c_hi - col0] = \
                 block[r_lo - br * size:r_hi - br * size, c_lo - bc * size:c_hi - bc * size]
     return out
@@ -234,15 +257,16 @@ class ClimateValue:
         """The number, or the raster path as a string (for the JSON summary)."""
         return self.value if self.path is None else str(self.path)
 
-    def block(self, grid: GridSpec, *, row_off: int = 0, rows: int | None = None):
-        """The value (float) or the raster resampled onto rows [row_off, row_off + rows) of *grid*."""
+    def block(self, grid: GridSpec, *, row_off: int = 0, rows: int | None = None, col_off: int = 0,
+              cols: int | None = None):
+        """The value (float) or the raster resampled onto a window of *grid* (:func:`resample_onto`)."""
         if self.path is None:
             return self.value
         if self._data is None:
             with open_raster(self.path, what=self.option) as src:
                 self._data = (src.read(1, masked=True).astype(np.float64).filled(np.nan), src.transform, src.crs)
         values, transform, crs = self._data
-        return resample_onto(values, transform, crs, grid, row_off=row_off, rows=rows)
+        return resample_onto(values, transform, crs, grid, row_off=row_off, rows=rows, col_off=col_off, cols=cols)
 
 
 def pavement_tc_factor(routing_path, *, grid: GridSpec, mannings_n=0.015, mask_path=None, percentile: float = 90.0,
@@ -450,95 +474,210 @@ class RainTileSpec:
     grids: tuple
     rates_per_yr: np.ndarray | None
     duration_h: float | None
+    #: the ``--like`` raster (absolute path): cells where its band 1 has a value are computed; None: every cell
+    like: str | None = None
+    #: cells fitted at once (the fit holds about ``layers`` arrays of this many values)
+    fit_cells: int = 1 << 16
+
+
+#: Values (cells × layers) one fit holds at once — about 32 MB of float64 (the bound of
+#: the row blocks this stage ran in before it computed the road footprint only).
+FIT_VALUES = 1 << 22
+
+
+def footprint_window(like, tile) -> np.ndarray:
+    """Cells of *tile* where band 1 of the raster *like* has a value (not nodata, finite); bool (nr, nc).
+
+    ``like`` None: every cell. Read per tile, never whole.
+    """
+    if like is None:
+        return np.ones((tile.nr, tile.nc), dtype=bool)
+    with rasterio.open(like) as src:
+        values = src.read(1, window=tile.window, masked=True)
+    ok = ~np.ma.getmaskarray(values)
+    if np.issubdtype(values.dtype, np.floating):
+        ok &= np.isfinite(values.data)
+    return ok
+
+
+def rain_tiles(grid: GridSpec, *, layers: int, block_rows: int = 512) -> list[list]:
+    """The tiles of ``rain-classes``: row blocks of :class:`~hydrorisk_gis.ops.blocks.Tile`.
+
+    On the cell-size lattice (:func:`lattice_corner`) a tile is one resampling block of
+    :data:`RESAMPLE_BLOCK_CELLS`² cells fixed on the lattice (cut by the grid's edges,
+    and into at most *block_rows* rows), so each source is warped once per tile and a
+    cell's values do not depend on the tiles. Off the lattice a tile is a full-width row
+    block of at most :data:`FIT_VALUES` / *layers* cells, as before (its warp follows the
+    block).
+    """
+    corner = lattice_corner(grid)
+    if corner is None:
+        rows = max(1, min(block_rows, FIT_VALUES // (layers * grid.width)))
+        return plan_tiles(grid.height, grid.width, block_rows=rows, tile_cols=0)
+    size = RESAMPLE_BLOCK_CELLS
+    row0, col0 = corner
+
+    def edges(first, count):  # grid indices where a lattice block starts, and the end
+        return [0] + list(range((first // size + 1) * size - first, count, size)) + [count]
+
+    col_edges = edges(col0, grid.width)
+    blocks = []
+    for lo, hi in zip(edges(row0, grid.height)[:-1], edges(row0, grid.height)[1:]):
+        step = max(1, min(block_rows, hi - lo))
+        for r0 in range(lo, hi, step):
+            nr = min(step, hi - r0)
+            blocks.append([Tile(len(blocks), r0, nr, c0, c1 - c0) for c0, c1 in zip(col_edges[:-1], col_edges[1:])])
+    return blocks
+
+
+def _on_cells(value, footprint):
+    """A climate value on the footprint's cells: a scalar stays one, an array (nr, nc) is compressed."""
+    return value if np.ndim(value) == 0 else np.asarray(value)[footprint]
+
+
+def _fit_cells(spec: RainTileSpec, table, wet, rain, *, tile, footprint, table_tile) -> tuple[dict, dict]:
+    """Fit the climate of the footprint's cells, :attr:`RainTileSpec.fit_cells` at a time.
+
+    Returns the class detail of :func:`class_climate` and the climate arrays the summary
+    needs, each 1-D over the cells. A cell's values are its own (the fit is per cell), so
+    they do not depend on which other cells share a chunk. A bad input is named at its
+    working-grid row and column: the fit is redone on the tile (cells off the footprint
+    left out) to raise the error there.
+    """
+    n = table.shape[1]
+    classes = list(spec.classes)
+    parts, clim = [], []
+    for s in range(0, n, spec.fit_cells):
+        sl = slice(s, min(n, s + spec.fit_cells))
+        try:
+            climate = fit_rain_climate(table[:, sl], spec.rates_per_yr, duration_h=spec.duration_h,
+                                       wet_hours=wet if np.ndim(wet) == 0 else wet[sl],
+                                       annual_rainfall_mm=rain if np.ndim(rain) == 0 else rain[sl])
+        except ConfigError:
+            def on_tile(v):
+                if np.ndim(v) == 0:
+                    return v
+                out = np.full(footprint.shape, np.nan)
+                out[footprint] = v
+                return out
+
+            fit_rain_climate(np.where(footprint[None], table_tile, np.nan), spec.rates_per_yr,
+                             duration_h=spec.duration_h, wet_hours=on_tile(wet), annual_rainfall_mm=on_tile(rain),
+                             row_offset=tile.r0, col_offset=tile.c0)
+            raise
+        parts.append(class_climate(classes, climate))
+        clim.append({"shape_c": climate.shape_c, "tail_mm": climate.tail_mm, "wet_hours": climate.wet_hours,
+                     "annual_rainfall_mm": climate.annual_rainfall_mm})
+    detail = {k: {q: np.concatenate([p[k][q] for p in parts]) for q in parts[0][k]} for k in parts[0]}
+    return detail, {q: np.concatenate([c[q] for c in clim]) for q in clim[0]}
 
 
 def rain_tile(spec: RainTileSpec, tile) -> dict:
-    """One full-width row block of rain_classes.tif and its partial statistics (a task of ``ops.blocks``).
+    """One tile of rain_classes.tif and its partial statistics (a task of ``ops.blocks``).
 
-    Returns ``values`` (float32, (bands, nr, width)) and the block's counts, sums,
-    minima, maxima and table range, which :func:`rain_classes_raster` adds up in row
-    order.
+    Only the cells of the road footprint (:func:`footprint_window` of ``spec.like``)
+    are computed; the others are NaN. Returns ``values`` (float32, (bands, nr, nc)) and
+    the footprint cells' counts, sums, minima, maxima and table range, which
+    :func:`rain_classes_raster` adds up tile by tile in row-major order.
     """
     grid, classes, band_names, annual = spec.grid, list(spec.classes), list(spec.band_names), spec.annual
-    r0, nr = tile.r0, tile.nr
-    part = {"n_valid": 0, "table_range": None, "sums": {}, "mins": {}, "maxs": {}, "rain_sums": {},
-            "cell_sums": {}, "extremes": {}, "sum_error": 0.0}
+    window = dict(row_off=tile.r0, rows=tile.nr, col_off=tile.c0, cols=tile.nc)
+    footprint = footprint_window(spec.like, tile)
+    n = int(footprint.sum())
+    part = {"footprint_cells": n, "n_valid": 0, "table_range": None, "sums": {}, "mins": {}, "maxs": {},
+            "rain_sums": {}, "cell_sums": {}, "extremes": {}, "sum_error": 0.0}
+    values = np.full((len(band_names), tile.nr, tile.nc), np.nan, dtype=np.float32)
+    part["values"] = values
+    if n == 0:
+        return part
     if spec.method == "hours_table":
-        probs = hours_table_probabilities(classes, spec.hours_per_year, (nr, grid.width))
+        probs = hours_table_probabilities(classes, spec.hours_per_year, (n,))
         if annual is not None:
-            r_block = np.broadcast_to(annual.block(grid, row_off=r0, rows=nr), (nr, grid.width))
+            r_cells = np.broadcast_to(_on_cells(annual.block(grid, **window), footprint), (n,))
     else:
         grids = spec.grids
-        table = np.stack([resample_onto(g.intensity_mm_h, g.transform, g.crs, grid, row_off=r0, rows=nr)
-                          for g in grids])
+        table_tile = np.stack([resample_onto(g.intensity_mm_h, g.transform, g.crs, grid, **window) for g in grids])
+        table = table_tile[:, footprint]
         with np.errstate(invalid="ignore"):
             nonmono = np.all(np.isfinite(table), axis=0) & np.any(np.diff(table, axis=0) <= 0, axis=0)
         if np.any(nonmono):
-            r, c = (int(v[0]) for v in np.nonzero(nonmono))
+            k = int(np.flatnonzero(nonmono)[0])
+            r, c = divmod(int(np.flatnonzero(footprint)[k]), tile.nc)
             raise ConfigError(
                 f"after resampling, rainfall does not increase with recurrence interval at working-grid row "
-                f"{r0 + r}, column {c} ({[round(float(v), 3) for v in table[:, r, c]]} mm/h for "
+                f"{tile.r0 + r}, column {tile.c0 + c} ({[round(float(v), 3) for v in table[:, k]]} mm/h for "
                 f"{[g.recurrence_years for g in grids]} yr); check the rainfall files ("
                 + ", ".join(g.path.name for g in grids) + ")"
             )
-        climate = fit_rain_climate(table, spec.rates_per_yr, duration_h=spec.duration_h,
-                                   wet_hours=spec.wet.block(grid, row_off=r0, rows=nr),
-                                   annual_rainfall_mm=annual.block(grid, row_off=r0, rows=nr), row_offset=r0)
-        detail = class_climate(classes, climate)
+        detail, climate = _fit_cells(spec, table, _on_cells(spec.wet.block(grid, **window), footprint),
+                                     _on_cells(annual.block(grid, **window), footprint), tile=tile,
+                                     footprint=footprint, table_tile=table_tile)
         probs = {k: v["probability"] for k, v in detail.items()}
         finite = np.all(np.isfinite(table), axis=0)
         if np.any(finite):
             part["table_range"] = (np.nanmin(table[:, finite], axis=1), np.nanmax(table[:, finite], axis=1))
-    stack = np.stack([probs[n] for n in band_names])
+    stack = np.stack([probs[b] for b in band_names])  # (bands, n)
+    values[:, footprint] = stack
     ok = np.all(np.isfinite(stack), axis=0)
     part["n_valid"] = int(ok.sum())
     if np.any(ok):
         part["sum_error"] = float(np.max(np.abs(stack[:, ok].sum(axis=0) - 1.0)))
-        for n, band in zip(band_names, stack):
-            part["sums"][n] = float(band[ok].sum())
-            part["mins"][n] = float(band[ok].min())
-            part["maxs"][n] = float(band[ok].max())
-        hours = {n: stack[i][ok] * HOURS_PER_YEAR for i, n in enumerate(band_names)}
+        for name, band in zip(band_names, stack):
+            part["sums"][name] = float(band[ok].sum())
+            part["mins"][name] = float(band[ok].min())
+            part["maxs"][name] = float(band[ok].max())
+        hours = {name: stack[i][ok] * HOURS_PER_YEAR for i, name in enumerate(band_names)}
         lower = sum(hours[f"p_{c.name}"] * c.lower_mm_h for c in classes)
         cs, ex = part["cell_sums"], part["extremes"]
         cs["lower"] = float(lower.sum())
         r_ok = None
         if spec.method == "frequency":
-            implied = sum(detail[n]["rainfall_mm"][ok] for n in band_names[1:])
-            r_ok = climate.annual_rainfall_mm[ok]
-            for n in band_names[1:]:
-                part["rain_sums"][n] = float(detail[n]["rainfall_mm"][ok].sum())
+            implied = sum(detail[name]["rainfall_mm"][ok] for name in band_names[1:])
+            r_ok = climate["annual_rainfall_mm"][ok]
+            for name in band_names[1:]:
+                part["rain_sums"][name] = float(detail[name]["rainfall_mm"][ok].sum())
             cs["implied"] = float(implied.sum())
-            cs["shape_c"] = float(climate.shape_c[ok].sum())
-            cs["tail"] = float(climate.tail_mm[ok].sum())
-            cs["wet"] = float(climate.wet_hours[ok].sum())
-            ex["shape_c_min"] = float(climate.shape_c[ok].min())
-            ex["shape_c_max"] = float(climate.shape_c[ok].max())
+            cs["shape_c"] = float(climate["shape_c"][ok].sum())
+            cs["tail"] = float(climate["tail_mm"][ok].sum())
+            cs["wet"] = float(climate["wet_hours"][ok].sum())
+            ex["shape_c_min"] = float(climate["shape_c"][ok].min())
+            ex["shape_c_max"] = float(climate["shape_c"][ok].max())
             ex["implied_error_max"] = float(np.max(np.abs(implied - r_ok)))
         elif annual is not None:
-            r_ok = r_block[ok]
+            r_ok = r_cells[ok]
         if r_ok is not None:
             cs["annual"] = float(r_ok.sum())
             ex["annual_min"] = float(r_ok.min())
             ex["annual_max"] = float(r_ok.max())
             ex["lower_minus_annual_max"] = float(np.max(lower - r_ok))
-    part["values"] = stack.astype(np.float32)
     return part
 
 
 def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: GridSpec, classes: list[RainClass],
                         grids: list[FrequencyGrid] | None = None, source_meta: dict | None = None,
                         wet_hours=None, annual_rainfall_mm=None, hours_per_year: dict[str, float] | None = None,
-                        duration_selection: dict | None = None, block_rows: int = 512, scheduler=None) -> dict:
+                        duration_selection: dict | None = None, block_rows: int = 512, scheduler=None,
+                        like=None) -> dict:
     """Write ``rain_classes.tif`` (bands ``p_dry``, ``p_<k>``) and ``rain_classes.json``.
 
-    Processes the working grid in row blocks (resampling each block from the sources),
-    so memory is bounded by ``block_rows × width × (intervals + classes)``; the blocks
-    are the tasks (:func:`rain_tile`) of the stage recipe :mod:`hydrorisk_gis.ops.blocks`,
-    run by *scheduler* (:class:`~hydrorisk_gis.ops.blocks.Scheduler`, default threads).
+    Computes the cells of the road footprint only: those where band 1 of *like* (the
+    ``--like`` raster, ``work/surface.tif``: nodata off the footprint with
+    ``grid.footprint: road``) has a value; every cell when *like* is None or valid
+    everywhere. The grid is cut into tiles (:func:`rain_tiles`: the 256² resampling
+    blocks of the lattice); a tile without a footprint cell is not computed and not
+    written (a sparse GeoTIFF block, nodata NaN), and in a computed tile the cells off
+    the footprint are NaN. Each source is resampled per tile and the fit runs on the
+    footprint's cells only, at most :data:`FIT_VALUES` values at once, so time and
+    memory follow the pavement, not the bounding box. A footprint cell's values do not
+    depend on the footprint or the tiles (the warp is fixed on the lattice, the fit is
+    per cell). The tiles are the tasks (:func:`rain_tile`) of the stage recipe
+    :mod:`hydrorisk_gis.ops.blocks`, run by *scheduler*
+    (:class:`~hydrorisk_gis.ops.blocks.Scheduler`, default threads).
 
     Parameters
     ----------
+    like : path, optional
+        Raster on *grid* whose valid cells (band 1 not nodata, finite) are computed.
     grids, source_meta : from :func:`~hydrorisk_gis.io.noaa.read_frequency_set`
         The frequency rasters of one duration (method ``frequency``).
     wet_hours, annual_rainfall_mm : float, path or ClimateValue
@@ -551,7 +690,8 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
     Returns
     -------
     dict
-        The JSON summary: per class ``hours_per_year``, ``rainfall_mm``,
+        The JSON summary, over the footprint's cells (the road's climate; ``footprint_cells``,
+        ``cells_with_data`` of them with every interval): per class ``hours_per_year``, ``rainfall_mm``,
         ``mean_intensity_mm_h``, probabilities; ``annual_rainfall_mm``,
         ``implied_annual_rainfall_mm`` (Σ_k ∫ I dH over the classes),
         ``lower_bound_rainfall_mm`` (Σ_k hours_k × lower_k), ``duration_min`` and why.
@@ -577,7 +717,6 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
         method = "frequency"
         lam = exceedance_rates([g.recurrence_years for g in grids], series=source_meta.get("series", "pds"))
         duration_h = source_meta["duration_min"] / 60.0
-    profile = gtiff_profile(grid, len(band_names), dtype="float32", nodata=np.nan)
     sums = {n: 0.0 for n in band_names}
     mins = {n: math.inf for n in band_names}
     maxs = {n: -math.inf for n in band_names}
@@ -586,28 +725,33 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
     extremes = {"shape_c_min": math.inf, "shape_c_max": -math.inf, "annual_min": math.inf, "annual_max": -math.inf,
                 "lower_minus_annual_max": -math.inf, "implied_error_max": 0.0}
     table_ranges = None
-    n_valid = 0
+    n_valid = n_footprint = 0
     worst_sum_error = 0.0
-    # blocks of at most ~4 M values per layer stack, whatever the grid's width (the fit holds about six
-    # arrays the size of the frequency table)
+    # at most ~4 M values per layer stack in a fit (it holds about six arrays the size of the frequency table)
     layers = len(band_names) + (6 * len(grids) if grids else 0)
-    block_rows = max(1, min(block_rows, (1 << 22) // (layers * grid.width)))
+    like = None if like is None else str(Path(like).resolve())  # absolute: any worker can open it
     spec = RainTileSpec(grid=grid, classes=tuple(classes), band_names=tuple(band_names), method=method,
                         hours_per_year=hours_per_year, annual=annual, wet=wet if method == "frequency" else None,
                         grids=tuple(grids or ()), rates_per_yr=lam,
-                        duration_h=duration_h if method == "frequency" else None)
-    # full-width row blocks: the summary sums below are added block by block (the JSON's last bits follow
-    # the blocks, docs/reliability.md), so the tiles stay the blocks of the row-block loop this replaced
-    blocks = plan_tiles(grid.height, grid.width, block_rows=block_rows, tile_cols=0)
-    with atomic_output(out_path) as tmp:
-        with rasterio.open(tmp, "w", **profile) as dst:
-            for i, name in enumerate(band_names, start=1):
-                dst.set_band_description(i, name)
-                dst.set_band_unit(i, "probability")
-            with TileRunner(scheduler or Scheduler()) as runner:
-                for tiles, results in run_row_blocks(partial(rain_tile, spec), blocks, runner=runner,
-                                                     label="rain classes"):
-                    (tile,), (part,) = tiles, results
+                        duration_h=duration_h if method == "frequency" else None, like=like,
+                        fit_cells=max(1, FIT_VALUES // layers))
+    # the summary sums below are added tile by tile in row-major order (the JSON's last bits follow the
+    # tiles, docs/reliability.md); a tile with no cell of the footprint is neither computed nor written
+    blocks = rain_tiles(grid, layers=layers, block_rows=block_rows)
+    flat = [t for row in blocks for t in row]
+    keep = [bool(footprint_window(like, t).any()) for t in flat] if like is not None else None
+    if keep is not None and not any(keep):
+        raise DataFileError(f"the working-grid raster (--like) '{like}' has no cell with a value (band 1 is nodata "
+                            "everywhere): rain classes are computed where it has one; give the surface of the road "
+                            "(work/surface.tif) or a raster valid on the cells to evaluate")
+    with TileWriter(out_path, band_names, grid, dtype="float32", nodata=float("nan"), units="probability") as writer:
+        with TileRunner(scheduler or Scheduler()) as runner:
+            for tiles, results in run_row_blocks(partial(rain_tile, spec), blocks, runner=runner,
+                                                 label="rain classes", keep=keep):
+                for tile, part in zip(tiles, results):
+                    if part is None or part["footprint_cells"] == 0:
+                        continue
+                    n_footprint += part["footprint_cells"]
                     n_valid += part["n_valid"]
                     if part["n_valid"]:
                         worst_sum_error = max(worst_sum_error, part["sum_error"])
@@ -625,11 +769,11 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
                         lo, hi = part["table_range"]
                         table_ranges = (lo, hi) if table_ranges is None else (np.minimum(table_ranges[0], lo),
                                                                                np.maximum(table_ranges[1], hi))
-                    dst.write(part["values"], window=Window(0, tile.r0, grid.width, tile.nr))
+                    writer.write(tile.r0, tile.c0, dict(zip(band_names, part["values"])))
         if n_valid == 0:
             raise ConfigError(
-                "the rainfall-frequency rasters do not cover the working grid (no cell has every interval); "
-                "check their extent and CRS (NOAA grids without .prj are read as NAD83 geographic)"
+                "the rainfall-frequency rasters do not cover the working grid (no cell of the road footprint has "
+                "every interval); check their extent and CRS (NOAA grids without .prj are read as NAD83 geographic)"
             )
     mean = {k: v / n_valid for k, v in cell_sums.items()}
     class_rows = []
@@ -660,7 +804,10 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
         "lower_bound_rainfall_mm": mean["lower"],
         "lower_bound_rule": "sum over classes of hours_per_year x lower_mm_h (mean over cells)",
         "cells": grid.width * grid.height,
+        "footprint_cells": n_footprint,
         "cells_with_data": n_valid,
+        "statistics_over": "the road's climate: the cells of the road footprint (where the --like raster has a "
+                           "value) with every interval; the last bits of the sums follow the tiles",
         "max_abs_sum_error": worst_sum_error,
         "hours_per_year": HOURS_PER_YEAR,
         "assumptions": [
@@ -736,7 +883,9 @@ def run_rain_classes(*, rasters=(), like, class_specs, output, json_path, wet_ho
         Rainfall-frequency rasters (NOAA Atlas 14 .asc, one GeoTIFF per interval, or one
         multi-band file); empty with ``hours_table``.
     like : path
-        Raster on the working grid (projected, metres); the output takes its grid.
+        Raster on the working grid (projected, metres); the output takes its grid, and
+        only its valid cells (band 1 not nodata: the road footprint of ``work/surface.tif``)
+        are computed.
     class_specs : sequence of str
         ``NAME:LOWER:UPPER[:REP]`` rain classes in mm/h, lowest first (:func:`parse_class`).
     output, json_path : path
@@ -828,4 +977,4 @@ def run_rain_classes(*, rasters=(), like, class_specs, output, json_path, wet_ho
                                                   "tc_min": tc["factor_min"] * intensity ** -0.4}])
     return rain_classes_raster(output, json_path, grid=grid, classes=classes, grids=grids, source_meta=meta,
                                wet_hours=wet_hours, annual_rainfall_mm=annual, hours_per_year=hours,
-                               duration_selection=selection, block_rows=block_rows, scheduler=runner)
+                               duration_selection=selection, block_rows=block_rows, scheduler=runner, like=like)
