@@ -54,7 +54,7 @@ from hydrorisk_gis.io.atomic import atomic_output
 from hydrorisk_gis.io.qgis_project import ProjectLayer, project_qgs_xml, project_qgz_bytes, store_project
 from hydrorisk_gis.io.qgis_styles import (VECTOR_STYLES, pseudocolor_raster_qml, ramp_for, vector_style,
                                           vector_style_sld)
-from hydrorisk_gis.io.rasters import COG_BLOCK, GridSpec, overview_factors, write_cog
+from hydrorisk_gis.io.rasters import COG_BLOCK, COG_OPTIONS, GridSpec, gtiff_profile, overview_factors
 
 log = logging.getLogger(__name__)
 
@@ -136,6 +136,55 @@ def _gdal_current_date(when: datetime):
 
 
 @dataclass(frozen=True)
+class BandSource:
+    """One band of a GeoTIFF on the working grid, read window by window when it is written.
+
+    Attributes
+    ----------
+    path : Path
+        The file (e.g. ``work/risk.tif``).
+    band : int
+        Band index (1-based).
+    shape : (int, int)
+        Shape of the grid (rows, columns).
+    windows : tuple of rasterio.windows.Window
+        Windows that hold every cell with data (the tiles of the road's footprint,
+        :func:`hydrorisk_gis.ops.package.footprint`); the cells outside them are nodata
+        and are not read or written (the written files leave those blocks out, sparse).
+    """
+
+    path: Path
+    band: int
+    shape: tuple[int, int]
+    windows: tuple
+
+    def blocks(self):
+        """Yield ``(window, values)``: float64, NaN where nodata, over :attr:`windows` in order."""
+        import rasterio
+
+        with rasterio.open(self.path) as src:
+            for window in self.windows:
+                yield window, src.read(self.band, window=window, masked=True).astype(np.float64).filled(np.nan)
+
+
+def _layer_shape(layer) -> tuple:
+    return tuple(layer.values.shape) if isinstance(layer.values, BandSource) else np.shape(layer.values)
+
+
+def _layer_blocks(layer):
+    """``(window, float32 values with NODATA)`` of a layer: its source's windows, or one window of the whole array."""
+    from rasterio.windows import Window
+
+    if isinstance(layer.values, BandSource):
+        pieces = layer.values.blocks()
+    else:
+        values = np.asarray(layer.values)
+        pieces = [(Window(0, 0, values.shape[1], values.shape[0]), values)]
+    for window, values in pieces:
+        yield window, np.where(np.isfinite(values), values, NODATA).astype(np.float32)
+
+
+@dataclass(frozen=True)
 class RasterLayer:
     """One grid written as a raster table and as a GeoTIFF.
 
@@ -143,8 +192,9 @@ class RasterLayer:
     ----------
     name : str
         Table / file name (``hydroplaning_risk``, ``hydroplaning_risk_film``, ``wft_<k>``, ``min_pm``).
-    values : ndarray (H, W)
-        Values, NaN where there is no data.
+    values : ndarray (H, W) or BandSource
+        Values, NaN where there is no data; or the band of a file they are read from,
+        window by window (:class:`BandSource`: memory of one tile, not of the grid).
     units : str
         Unit of the values (``"probability per pass"``, ``"mm"``, ``"g"``).
     description : str
@@ -191,14 +241,14 @@ def _write_raster_table(path: Path, layer: RasterLayer, grid: GridSpec) -> None:
     import rasterio
     from rasterio.enums import Resampling
 
-    data = np.where(np.isfinite(layer.values), layer.values, NODATA).astype(np.float32)
     with rasterio.open(path, "w", driver="GPKG", width=grid.width, height=grid.height, count=1, dtype="float32",
                        crs=grid.crs, transform=grid.transform, nodata=NODATA, RASTER_TABLE=layer.name,
                        RASTER_IDENTIFIER=layer.name, RASTER_DESCRIPTION=f"{layer.description} ({layer.units})",
                        APPEND_SUBDATASET="YES", TILE_FORMAT="TIFF", BLOCKSIZE=COG_BLOCK, UOM=layer.units,
                        FIELD_NAME=layer.name, QUANTITY_DEFINITION=layer.description,
                        GRID_CELL_ENCODING="grid-value-is-area") as dst:
-        dst.write(data, 1)
+        for window, data in _layer_blocks(layer):  # tiles never written are not stored: nodata
+            dst.write(data, 1, window=window)
         # The tile matrix set lists the coarser zoom levels (GDAL registers them at
         # creation) but holds tiles only at the finest: fill them, averaging the cells
         # with data (the open dataset knows the nodata value given at creation).
@@ -215,13 +265,37 @@ def _write_raster_table(path: Path, layer: RasterLayer, grid: GridSpec) -> None:
 
 
 def write_tiled_geotiff(path: str | os.PathLike, layer: RasterLayer, grid: GridSpec) -> Path:
-    """Write *layer* as a Cloud-Optimized GeoTIFF (Float32, 256 × 256 tiles, deflate, overviews).
+    """Write *layer* as a Cloud-Optimized GeoTIFF (Float32, 256 × 256 tiles, deflate, overviews), atomically.
 
-    :func:`hydrorisk_gis.io.rasters.write_cog`: tiled whatever the grid size, with
-    averaged overviews down to one tile, the band's name, unit and description.
+    As :func:`hydrorisk_gis.io.rasters.write_cog` (tiled whatever the grid size,
+    averaged overviews down to one tile, the band's name, unit and description), but
+    written window by window (:class:`BandSource`): the temporary source GeoTIFF is
+    sparse (``SPARSE_OK``: the blocks off the road's footprint are never written and
+    read as nodata) and GDAL's COG driver copies it block by block, leaving the empty
+    tiles out of the COG too (``SPARSE_OK=TRUE``; readers see nodata there).  Memory:
+    one window of the layer and GDAL's block cache, whatever the grid's size.
     """
-    return write_cog(path, layer.values, grid, nodata=NODATA, band_name=layer.name, units=layer.units,
-                     description=layer.description)
+    import rasterio
+    import rasterio.shutil
+
+    path = Path(path)
+    if _layer_shape(layer) != grid.shape:
+        raise GridMismatchError(f"raster '{layer.name}' has shape {_layer_shape(layer)}, grid is {grid.shape}")
+    profile = dict(gtiff_profile(grid, 1, dtype="float32", nodata=NODATA, always_tiled=True), compress="none",
+                   SPARSE_OK="TRUE")  # the temporary source: written once, read once
+    with atomic_output(path) as tmp:
+        source = tmp.with_name(tmp.name + ".source.tif")
+        try:
+            with rasterio.open(source, "w", **profile) as dst:
+                for window, data in _layer_blocks(layer):
+                    dst.write(data, 1, window=window)
+                dst.set_band_description(1, layer.name)
+                dst.set_band_unit(1, layer.units)
+                dst.update_tags(1, description=layer.description)
+            rasterio.shutil.copy(source, tmp, driver="COG", **COG_OPTIONS, SPARSE_OK="TRUE")
+        finally:
+            source.unlink(missing_ok=True)
+    return path
 
 
 def write_qml_sidecar(tif_path: str | os.PathLike, layer_name: str) -> Path:
@@ -303,8 +377,8 @@ def write_risk_geopackage(path: str | os.PathLike, *, segments, hotspots, raster
     """
     path = Path(path)
     for layer in rasters:
-        if np.shape(layer.values) != grid.shape:
-            raise GridMismatchError(f"raster '{layer.name}' has shape {np.shape(layer.values)}, grid is {grid.shape}")
+        if _layer_shape(layer) != grid.shape:
+            raise GridMismatchError(f"raster '{layer.name}' has shape {_layer_shape(layer)}, grid is {grid.shape}")
     if grid.crs is None:
         raise DataFileError(f"cannot write '{path}': the working grid has no CRS")
     vectors = [("segments", segments, _geometry_type(segments, "LineString")),

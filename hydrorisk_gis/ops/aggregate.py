@@ -212,6 +212,34 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
         columns["min_pm_g"] = np.asarray(min_pm_g, dtype=np.float64)[inside]
     if ponded is not None:
         columns["ponded"] = (np.nan_to_num(np.asarray(ponded, dtype=np.float64)) == 1)[inside]
+    return segment_statistics_from_cells(segments, columns, cell_area_m2=cell_area_m2, rank_by=rank_by)
+
+
+def segment_statistics_from_cells(segments, columns: dict[str, np.ndarray], *, cell_area_m2: float = 1.0,
+                                  rank_by: str = "hr_film_p95"):
+    """:func:`segment_statistics` from the pavement cells alone, gathered in row-major order.
+
+    *columns* holds one 1-D array per quantity over the cells with a segment
+    (``segment_id`` >= 0), in the row-major order of the grid (the order of
+    ``grid[inside]``; the means and percentiles are then the same to the bit whichever
+    way the cells were gathered, e.g. tile by tile over the road's footprint only):
+    ``segment_id`` and ``hr`` always; ``hr_dry``, ``hr_wet_grip``, ``hr_film`` (the
+    parts, all or none), ``wft_max_<k>_mm``, ``min_pm_g`` and ``ponded`` (bool) when
+    known.  The result is that of :func:`segment_statistics`.
+    """
+    if rank_by not in RANK_FIELDS:
+        raise InvalidArgumentError(f"rank_by must be one of {', '.join(RANK_FIELDS)}; got {rank_by!r}")
+    if "segment_id" not in segments.columns:
+        raise InvalidArgumentError(
+            f"segments table has no 'segment_id' column (columns: {', '.join(map(str, segments.columns))}); "
+            "it must be the segments layer written by `hydrorisk operating`"
+        )
+    has_parts = all(f"hr_{m}" in columns for m in MECHANISMS)
+    if not has_parts and "film" in rank_by:
+        raise InvalidArgumentError(f"rank_by {rank_by!r} needs the film part of H_R (hr_parts), which was not given; "
+                                   "rank by hr_cell_p95, hr_max, hr_mean or exposures_per_year instead")
+    wft_columns = [c for c in columns if c.startswith("wft_max_") and c.endswith("_mm")]
+    has_pm, has_ponded = "min_pm_g" in columns, "ponded" in columns
     cells = pd.DataFrame(columns)
     grouped = cells.groupby("segment_id", sort=True)
     stats = pd.DataFrame({
@@ -220,16 +248,16 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
         "hr_max": grouped["hr"].max(),
         "hr_cell_p95": grouped["hr"].quantile(0.95, interpolation="linear"),
     })
-    if parts is not None:
+    if has_parts:
         for m in MECHANISMS:
             stats[f"hr_{m}_mean"] = grouped[f"hr_{m}"].mean()
         stats["hr_film_max"] = grouped["hr_film"].max()
         stats["hr_film_p95"] = grouped["hr_film"].quantile(0.95, interpolation="linear")
-    for name in wft_mm_by_class:
-        stats[f"wft_max_{name}_mm"] = grouped[f"wft_max_{name}_mm"].max()
-    if min_pm_g is not None:
+    for column in wft_columns:
+        stats[column] = grouped[column].max()
+    if has_pm:
         stats["min_pm_g"] = grouped["min_pm_g"].min()
-    if ponded is not None:
+    if has_ponded:
         stats["ponded_cells"] = grouped["ponded"].sum()
 
     out = segments.copy()
@@ -239,9 +267,9 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
         out[column] = joined[column].to_numpy()
     out["n_cells"] = out["n_cells"].fillna(0).astype(np.int64)
     out["pavement_area_m2"] = out["n_cells"] * float(cell_area_m2)
-    if ponded is not None:
+    if has_ponded:
         out["ponded_area_m2"] = out.pop("ponded_cells").fillna(0).astype(np.int64) * float(cell_area_m2)
-    if parts is not None:
+    if has_parts:
         means = out[[f"hr_{m}_mean" for m in MECHANISMS]].to_numpy(dtype=np.float64)
         out["mechanism"] = pd.array(_largest_part(means), dtype=object)
     if "lane_aadt" in out.columns:
@@ -249,7 +277,7 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
     else:
         lane_aadt = np.full(len(out), np.nan)
     out["exposures_per_year"] = lane_aadt * DAYS_PER_YEAR * out["hr_mean"].to_numpy(dtype=np.float64)
-    if parts is not None:
+    if has_parts:
         out["film_exposures_per_year"] = lane_aadt * DAYS_PER_YEAR * out["hr_film_mean"].to_numpy(dtype=np.float64)
 
     key = out[rank_by].to_numpy(dtype=np.float64)
@@ -299,7 +327,7 @@ def find_hotspots(hr: np.ndarray, *, transform, crs, threshold: float | None = N
                   rain_class_names: list[str] | None = None,
                   vehicle_class_names: list[str] | None = None,
                   station_m: np.ndarray | None = None, segment_id_grid: np.ndarray | None = None,
-                  min_pm_g: np.ndarray | None = None, segments=None):
+                  min_pm_g: np.ndarray | None = None, segments=None, origin: tuple[int, int] = (0, 0)):
     """Polygons of contiguous cells where the film part of H_R (or the total) reaches a threshold.
 
     Cells are grouped by 4-connectivity (edge neighbours; cells touching only at a
@@ -342,6 +370,12 @@ def find_hotspots(hr: np.ndarray, *, transform, crs, threshold: float | None = N
         Minimum performance margin (g): gives the hotspot's ``min_pm_g``.
     segments : DataFrame, optional
         The sections table (for road_id / lane_index / direction of the peak cell).
+    origin : (int, int)
+        Row and column in the grid of *transform* of the arrays' top-left cell: the
+        arrays may be a window of the grid (:func:`hydrorisk_gis.ops.package.tiled_hotspots`
+        reads one window per connected region); the polygons and peaks are placed with
+        the grid's own transform and integer cell offsets, so a hotspot found in a window
+        has the same coordinates, to the bit, as found in the whole grid.
 
     Returns
     -------
@@ -412,9 +446,8 @@ def find_hotspots(hr: np.ndarray, *, transform, crs, threshold: float | None = N
     total = np.where(inside, hr, 0.0)
     peak_pos = ndimage.maximum_position(weights, labels, index)
     geoms: dict[int, list] = {i: [] for i in index}
-    for geom, value in rasterio.features.shapes(labels.astype(np.int32), mask=inside, transform=transform,
-                                                connectivity=4):
-        geoms[int(value)].append(to_shape(geom))
+    for geom, value in rasterio.features.shapes(labels.astype(np.int32), mask=inside, connectivity=4):
+        geoms[int(value)].append(_to_grid(to_shape(geom), transform, origin))
     polygons = [g[0] if len(g) == 1 else unary_union(g) for g in (geoms[i] for i in index)]
 
     rain_names = _dominant_names(dominant_rain_class, labels, n, weights, list(rain_class_names or []))
@@ -457,8 +490,9 @@ def find_hotspots(hr: np.ndarray, *, transform, crs, threshold: float | None = N
         data["station_from_m"] = np.full(n, np.nan)
         data["station_to_m"] = np.full(n, np.nan)
     rows, cols = np.array(peak_pos, dtype=np.int64).reshape(n, 2).T
-    data["peak_x"] = transform.a * (cols + 0.5) + transform.b * (rows + 0.5) + transform.c
-    data["peak_y"] = transform.d * (cols + 0.5) + transform.e * (rows + 0.5) + transform.f
+    grid_rows, grid_cols = rows + int(origin[0]), cols + int(origin[1])
+    data["peak_x"] = transform.a * (grid_cols + 0.5) + transform.b * (grid_rows + 0.5) + transform.c
+    data["peak_y"] = transform.d * (grid_cols + 0.5) + transform.e * (grid_rows + 0.5) + transform.f
     seg_ids = np.full(n, np.nan)
     if segment_id_grid is not None:
         seg_ids = np.asarray(segment_id_grid, dtype=np.float64)[rows, cols]
@@ -484,14 +518,79 @@ def find_hotspots(hr: np.ndarray, *, transform, crs, threshold: float | None = N
         data["min_pm_g"] = np.where(np.isfinite(pm_min), pm_min, np.nan)
     else:
         data["min_pm_g"] = np.full(n, np.nan)
-    out = gpd.GeoDataFrame({c: data[c] for c in columns[2:]}, geometry=polygons, crs=crs)
+    out = rank_hotspot_frame(gpd.GeoDataFrame({c: data[c] for c in columns[2:]}, geometry=polygons, crs=crs), on)
+    log.info("found %d hotspots with %s >= %g (%.1f m² in all)", n, what, threshold, float(out["area_m2"].sum()))
+    return out
+
+
+def rank_hotspot_frame(hotspots, on: str = "film"):
+    """Hotspots (in the row-major order of their first cell) ranked as :func:`find_hotspots` ranks them.
+
+    Rank 1 is the highest peak of the chosen part (``hr_film_peak`` or ``peak_hr``),
+    ties by the larger area, then by the order given (a stable sort);
+    ``hotspot_id`` and ``rank`` (replaced when present) are 1..n in that order.
+    """
+    out = hotspots.drop(columns=[c for c in ("hotspot_id", "rank") if c in hotspots.columns])
     key = out["hr_film_peak" if on == "film" else "peak_hr"].to_numpy()
     order = np.lexsort((-out["area_m2"].to_numpy(), -key))
     out = out.iloc[order].reset_index(drop=True)
-    out.insert(0, "hotspot_id", np.arange(1, n + 1, dtype=np.int64))
-    out.insert(1, "rank", np.arange(1, n + 1, dtype=np.int64))
-    log.info("found %d hotspots with %s >= %g (%.1f m² in all)", n, what, threshold, float(out["area_m2"].sum()))
+    out.insert(0, "hotspot_id", np.arange(1, len(out) + 1, dtype=np.int64))
+    out.insert(1, "rank", np.arange(1, len(out) + 1, dtype=np.int64))
     return out
+
+
+def _to_grid(geom, transform, origin: tuple[int, int]):
+    """*geom* in cell units of a window at *origin* (row, col) placed on the grid of the north-up *transform*.
+
+    x = c + (col0 + u)·a, y = f + (row0 + v)·e: GDAL's own formula (``rasterio.features.shapes``
+    with the transform) for whole cells, so the coordinates do not depend on the window.
+    """
+    import shapely
+
+    if transform.b != 0 or transform.d != 0:
+        raise InvalidArgumentError(f"hotspots need a north-up grid; the transform {tuple(transform)[:6]} is rotated")
+    r0, c0 = int(origin[0]), int(origin[1])
+
+    def place(xy):
+        return np.column_stack([transform.c + (xy[:, 0] + c0) * transform.a,
+                                transform.f + (xy[:, 1] + r0) * transform.e])
+
+    return shapely.transform(geom, place)
+
+
+def cell_components(flat: np.ndarray, width: int) -> np.ndarray:
+    """4-connected components of a sparse set of cells given by sorted flat indices (row · width + col).
+
+    Returns the component of each cell, numbered 0.. in the row-major order of each
+    component's first cell (the order in which ``scipy.ndimage.label`` numbers them on
+    the whole grid).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    flat = np.asarray(flat, dtype=np.int64)
+    n = flat.size
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    width = int(width)
+    edges_a, edges_b = [], []
+    for step, same_row in ((1, True), (width, False)):
+        target = flat + step
+        pos = np.minimum(np.searchsorted(flat, target), n - 1)
+        hit = flat[pos] == target
+        if same_row:
+            hit &= (flat % width) != width - 1
+        edges_a.append(np.flatnonzero(hit))
+        edges_b.append(pos[hit])
+    a, b = np.concatenate(edges_a), np.concatenate(edges_b)
+    graph = coo_matrix((np.ones(a.size, dtype=np.int8), (a, b)), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    # renumber by first cell: the cells are sorted, so the first occurrence of a label is its first cell
+    _, first = np.unique(labels, return_index=True)
+    order = np.argsort(first, kind="stable")
+    renumber = np.empty_like(order)
+    renumber[np.unique(labels)[order]] = np.arange(order.size)
+    return renumber[labels].astype(np.int64)
 
 
 def wft_class_split(hp: np.ndarray, shares: np.ndarray, p_w: np.ndarray, mechanism: np.ndarray) -> np.ndarray:

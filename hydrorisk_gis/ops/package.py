@@ -182,16 +182,27 @@ def network_reference(work: str | os.PathLike) -> dict:
     return {"column": str(column), "units": units}
 
 
+#: Tile edge (cells) of the reads over the road's footprint: the block of the stage GeoTIFFs and of the COGs.
+FOOTPRINT_TILE = 256
+
+
 @dataclass
 class PackageInputs:
-    """The stage files the package reads, on the working grid (see :func:`read_package_inputs`)."""
+    """The stage files the package reads, on the working grid (see :func:`read_package_inputs`).
+
+    No grid is held: ``bands`` maps each quantity to its file and band, read window by
+    window over the tiles that hold data (:class:`WindowedBands`, :func:`footprint`).
+    Keys: the packaged bands of risk.tif by name (``hydroplaning_risk``, its parts,
+    scenario bands, ``min_pm_g``, ``dominant_rain_class``, ``dominant_vehicle_class``),
+    ``segment_id`` and ``station_m`` of operating.tif, ``wft_<k>`` (band ``wft_mm``) and
+    ``ponded_<k>`` (band ``ponded``, when written) of each rain class's WFT raster.
+    """
 
     grid: object
-    risk: dict
+    bands: dict
+    risk_names: list
     risk_path: Path
-    operating: dict
     operating_path: Path
-    wft: dict
     wft_paths: list
     segments: object
     segments_path: Path
@@ -200,21 +211,32 @@ class PackageInputs:
     vehicle_names: list
     rain_json: dict
     fleet_json: dict
-    #: 1 where a rain class's WFT raster flags a pond (band ``ponded``), else 0; None when no WFT raster has the band
-    ponded: np.ndarray | None = None
+
+    @property
+    def ponded_keys(self) -> list[str]:
+        """Keys of the ``ponded`` bands (one per WFT raster that has it; the union flags a pond)."""
+        return [f"ponded_{n}" for n in self.wet_names if f"ponded_{n}" in self.bands]
 
 
 def read_package_inputs(work: str | os.PathLike) -> PackageInputs:
-    """Read and check the stage files of *work* (one clear error for a missing or mismatched file)."""
+    """Check the stage files of *work* (one clear error for a missing or mismatched file) and index their bands."""
     import pyogrio
 
     from hydrorisk_gis.io.atomic import read_json
-    from hydrorisk_gis.io.rasters import band_names, read_named_bands, require_projected_metres, require_same_grid
+    from hydrorisk_gis.io.rasters import band_names, read_grid_spec, require_projected_metres, require_same_grid
 
     work = Path(work)
     rain_json = read_json(work / "rain_classes.json", "rain classes summary")
     fleet_json = read_json(work / "fleet.json", "fleet file")
     wet_names, dominant_rain_names, vehicle_names = class_names(rain_json, fleet_json)
+
+    def index(path, what, wanted, required=()):
+        names = [d or f"band_{i + 1}" for i, d in enumerate(band_names(path))]
+        missing = [n for n in required if n not in names]
+        if missing:
+            raise DataFileError(f"{what} '{path}' has no band {', '.join(missing)} (bands: {', '.join(names)}); "
+                                "rerun the stage that writes it")
+        return {n: (Path(path), names.index(n) + 1) for n in wanted if n in names}
 
     risk_path = work / "risk.tif"
     tags = risk_tags(risk_path)
@@ -225,30 +247,28 @@ def read_package_inputs(work: str | os.PathLike) -> PackageInputs:
     require_risk_parts(risk_path, names)
     # every band except grade / cross_slope / dominant_mechanism (not packaged) and the
     # primary scenario's own bands (hydroplaning_risk and hydroplaning_risk_film are that
-    # scenario already): keeps the memory to what is written
+    # scenario already)
     skipped = {"grade", "cross_slope", "dominant_mechanism"}
     if primary:
         skipped |= {f"hydroplaning_risk_{primary}", f"hydroplaning_risk_film_{primary}"}
-    risk, grid = read_named_bands(risk_path, what="risk raster", required=("hydroplaning_risk",),
-                                  names=[n for n in names if n not in skipped])
+    bands = index(risk_path, "risk raster", [n for n in names if n and n not in skipped], ("hydroplaning_risk",))
+    risk_names = list(bands)
+    grid = read_grid_spec(risk_path, what="risk raster")
     require_projected_metres(grid.crs, where=f"risk raster '{risk_path}'")
     operating_path = work / "operating.tif"
-    operating, op_grid = read_named_bands(operating_path, names=["segment_id", "station_m"], what="operating raster",
-                                          required=("segment_id",))
-    require_same_grid(grid, op_grid, name_a=str(risk_path), name_b=str(operating_path))
-    wft: dict[str, np.ndarray] = {}
+    bands.update(index(operating_path, "operating raster", ["segment_id", "station_m"], ("segment_id",)))
+    require_same_grid(grid, read_grid_spec(operating_path, what="operating raster"), name_a=str(risk_path),
+                      name_b=str(operating_path))
     wft_paths = []
-    ponded = None
     for name in wet_names:
         path = work / "wft" / f"wft_{name}.tif"
-        bands, wgrid = read_named_bands(path, names=["wft_mm", "ponded"], what=f"WFT raster of rain class '{name}'",
-                                        required=("wft_mm",))
-        require_same_grid(grid, wgrid, name_a=str(risk_path), name_b=str(path))
-        wft[name] = bands["wft_mm"]
+        what = f"WFT raster of rain class '{name}'"
+        found = index(path, what, ["wft_mm", "ponded"], ("wft_mm",))
+        require_same_grid(grid, read_grid_spec(path, what=what), name_a=str(risk_path), name_b=str(path))
+        bands[f"wft_{name}"] = found["wft_mm"]
+        if "ponded" in found:  # the same routing for every class: the union guards against mixed runs
+            bands[f"ponded_{name}"] = found["ponded"]
         wft_paths.append(path)
-        if "ponded" in bands:  # the same routing for every class: the union guards against mixed runs
-            flag = np.nan_to_num(bands["ponded"]) == 1
-            ponded = flag if ponded is None else ponded | flag
     segments_path = work / "segments.gpkg"
     if not segments_path.is_file():
         raise DataFileError(f"segments file '{segments_path}' does not exist; run `hydrorisk operating` first")
@@ -257,15 +277,195 @@ def read_package_inputs(work: str | os.PathLike) -> PackageInputs:
         segments = segments.set_crs(grid.crs)
     elif segments.crs != grid.crs:
         segments = segments.to_crs(grid.crs)
-    return PackageInputs(grid=grid, risk=risk, risk_path=risk_path, operating=operating, operating_path=operating_path,
-                         wft=wft, wft_paths=wft_paths, segments=segments, segments_path=segments_path,
-                         wet_names=wet_names, dominant_rain_names=dominant_rain_names, vehicle_names=vehicle_names,
-                         rain_json=rain_json, fleet_json=fleet_json,
-                         ponded=None if ponded is None else ponded.astype(np.float64))
+    return PackageInputs(grid=grid, bands=bands, risk_names=risk_names, risk_path=risk_path,
+                         operating_path=operating_path, wft_paths=wft_paths, segments=segments,
+                         segments_path=segments_path, wet_names=wet_names, dominant_rain_names=dominant_rain_names,
+                         vehicle_names=vehicle_names, rain_json=rain_json, fleet_json=fleet_json)
+
+
+def footprint(path: str | os.PathLike, band: int, grid, *, tile: int = FOOTPRINT_TILE) -> list:
+    """The *tile* × *tile* tiles of *grid* (:class:`hydrorisk_gis.ops.blocks.Tile`) where *band* of *path* has data.
+
+    :func:`hydrorisk_gis.ops.blocks.occupied`, one tile read at a time (the stage files
+    are sparse off the road: such a tile costs no decoding); every cell with data is in
+    one of the tiles returned, in row-major order of the tiles.
+    """
+    from hydrorisk_gis.ops.blocks import occupied, plan_tiles
+
+    tiles = [t for row in plan_tiles(grid.height, grid.width, block_rows=tile, tile_cols=tile) for t in row]
+    return [t for t, keep in zip(tiles, occupied(path, band, tiles)) if keep]
+
+
+class WindowedBands:
+    """The bands of :attr:`PackageInputs.bands`, read by window (float64, NaN where nodata); files kept open."""
+
+    def __init__(self, bands: dict):
+        self.bands = dict(bands)
+        self._open: dict = {}
+
+    def __enter__(self):
+        import rasterio
+
+        for path in {p for p, _ in self.bands.values()}:
+            self._open[path] = rasterio.open(path)
+        return self
+
+    def __exit__(self, *exc):
+        for src in self._open.values():
+            src.close()
+        self._open = {}
+        return False
+
+    def read(self, key: str, window) -> np.ndarray:
+        path, band = self.bands[key]
+        return self._open[path].read(band, window=window, masked=True).astype(np.float64).filled(np.nan)
+
+
+def segment_cells(data: PackageInputs) -> dict[str, np.ndarray]:
+    """The cells with a segment (``segment_id`` >= 0), gathered tile by tile over the footprint of ``segment_id``.
+
+    One 1-D array per quantity, in the row-major order of the grid (the input of
+    :func:`hydrorisk_gis.ops.aggregate.segment_statistics_from_cells`): ``segment_id``,
+    ``hr``, ``hr_<part>``, ``wft_max_<k>_mm``, ``min_pm_g`` when risk.tif has it and
+    ``ponded`` (a pond in any class's WFT raster) when a WFT raster has the band.
+    Memory: the pavement's cells, one tile of the grid at a time.
+    """
+    keys = {"hr": "hydroplaning_risk", **{f"hr_{m}": part_band(m) for m in MECHANISMS},
+            **{f"wft_max_{n}_mm": f"wft_{n}" for n in data.wet_names}}
+    if "min_pm_g" in data.bands:
+        keys["min_pm_g"] = "min_pm_g"
+    ponded = data.ponded_keys
+    pieces: dict[str, list] = {k: [] for k in ("flat", "segment_id", *keys, *(["ponded"] if ponded else []))}
+    width = data.grid.width
+    path, band = data.bands["segment_id"]
+    with WindowedBands(data.bands) as src:
+        for t in footprint(path, band, data.grid):
+            seg = src.read("segment_id", t.window)
+            inside = np.isfinite(seg) & (seg >= 0)
+            if not inside.any():
+                continue
+            rows, cols = np.nonzero(inside)
+            pieces["flat"].append((rows + t.r0).astype(np.int64) * width + (cols + t.c0))
+            pieces["segment_id"].append(seg[inside].astype(np.int64))
+            for column, key in keys.items():
+                pieces[column].append(src.read(key, t.window)[inside])
+            if ponded:
+                flag = np.zeros(inside.shape, dtype=bool)
+                for key in ponded:
+                    flag |= np.nan_to_num(src.read(key, t.window)) == 1
+                pieces["ponded"].append(flag[inside])
+    flat = np.concatenate(pieces.pop("flat")) if pieces["flat"] else np.zeros(0, dtype=np.int64)
+    order = np.argsort(flat, kind="stable")
+    out = {}
+    for column, parts in pieces.items():
+        dtype = np.int64 if column == "segment_id" else bool if column == "ponded" else np.float64
+        out[column] = np.concatenate(parts)[order] if parts else np.zeros(0, dtype=dtype)
+    return out
+
+
+def chosen_cells(data: PackageInputs, key: str) -> tuple[np.ndarray, np.ndarray]:
+    """(flat indices row · width + col, values) of the finite cells of band *key*, in row-major order."""
+    path, band = data.bands[key]
+    flats, values = [], []
+    with WindowedBands({key: data.bands[key]}) as src:
+        for t in footprint(path, band, data.grid):
+            v = src.read(key, t.window)
+            ok = np.isfinite(v)
+            rows, cols = np.nonzero(ok)
+            flats.append((rows + t.r0).astype(np.int64) * data.grid.width + (cols + t.c0))
+            values.append(v[ok])
+    if not flats:
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+    flat = np.concatenate(flats)
+    order = np.argsort(flat, kind="stable")
+    return flat[order], np.concatenate(values)[order]
+
+
+def tiled_hotspots(data: PackageInputs, *, above: np.ndarray, threshold: float, on: str, min_area_m2: float):
+    """:func:`hydrorisk_gis.ops.aggregate.find_hotspots` on the cells *above* the threshold, one window per hotspot.
+
+    *above* holds the sorted flat indices (row · width + col) of the cells where the
+    chosen part reaches *threshold*.  Their 4-connected components
+    (:func:`~hydrorisk_gis.ops.aggregate.cell_components`) are the hotspots; each is
+    found in the window of its bounding box (the other regions' cells masked out), and
+    the hotspots are ranked together (:func:`~hydrorisk_gis.ops.aggregate.rank_hotspot_frame`):
+    the same table and polygons as on the whole grid, with memory that follows the
+    hotspots, not the grid's box.
+    """
+    import pandas as pd
+    from rasterio.windows import Window
+
+    from hydrorisk_gis.ops.aggregate import cell_components, find_hotspots, rank_hotspot_frame
+
+    grid = data.grid
+    width = grid.width
+    cell_area_m2 = abs(grid.transform.a * grid.transform.e - grid.transform.b * grid.transform.d)
+    parts_keys = {m: part_band(m) for m in MECHANISMS}
+    optional = {k: k for k in ("dominant_rain_class", "dominant_vehicle_class", "min_pm_g", "station_m")
+                if k in data.bands}
+    chosen_key = parts_keys["film"] if on == "film" else "hydroplaning_risk"
+
+    def call(arrays, origin):
+        return find_hotspots(arrays["hydroplaning_risk"], transform=grid.transform, crs=grid.crs, threshold=threshold,
+                             hr_parts={m: arrays[k] for m, k in parts_keys.items()}, on=on, min_area_m2=min_area_m2,
+                             dominant_rain_class=arrays.get("dominant_rain_class"),
+                             dominant_vehicle_class=arrays.get("dominant_vehicle_class"),
+                             rain_class_names=data.dominant_rain_names, vehicle_class_names=data.vehicle_names,
+                             station_m=arrays.get("station_m"), segment_id_grid=arrays["segment_id"],
+                             min_pm_g=arrays.get("min_pm_g"), segments=data.segments, origin=origin)
+
+    labels = cell_components(above, width)
+    frames = []
+    if labels.size:
+        rows, cols = above // width, above % width
+        starts = np.flatnonzero(np.r_[True, np.diff(np.sort(labels)) != 0])
+        by_label = np.argsort(labels, kind="stable")
+        with WindowedBands(data.bands) as src:
+            for k, s0 in enumerate(starts):
+                s1 = starts[k + 1] if k + 1 < len(starts) else labels.size
+                members = by_label[s0:s1]
+                if members.size * cell_area_m2 < float(min_area_m2):
+                    continue
+                r0, r1 = int(rows[members].min()), int(rows[members].max()) + 1
+                c0, c1 = int(cols[members].min()), int(cols[members].max()) + 1
+                window = Window(c0, r0, c1 - c0, r1 - r0)
+                keys = ["hydroplaning_risk", *parts_keys.values(), "segment_id", *optional]
+                arrays = {key: src.read(key, window) for key in dict.fromkeys(keys)}
+                own = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+                own[rows[members] - r0, cols[members] - c0] = True
+                arrays[chosen_key] = np.where(own, arrays[chosen_key], np.nan)  # the other regions' cells out
+                frames.append(call(arrays, (r0, c0)))
+    frames = [f for f in frames if len(f)]
+    if not frames:
+        nothing = {key: np.full((1, 1), np.nan) for key in ["hydroplaning_risk", *parts_keys.values(), "segment_id",
+                                                            *optional]}
+        return call(nothing, (0, 0))
+    merged = pd.concat(frames, ignore_index=True)
+    for column in ("mechanism", "rain_class", "vehicle_class", "cause", "road_id"):
+        # the dtype find_hotspots infers from the whole list (one frame of None alone would make it object)
+        merged[column] = pd.Series([None if pd.isna(v) else v for v in merged[column]], index=merged.index)
+    return rank_hotspot_frame(merged, on)
+
+
+def band_sources(data: PackageInputs) -> tuple[dict, dict]:
+    """({risk band: BandSource}, {rain class: BandSource of its wft_mm}): the packaged grids, read over their tiles."""
+    from hydrorisk_gis.io.geopackage import BandSource
+
+    def source(key):
+        path, band = data.bands[key]
+        return BandSource(path, band, data.grid.shape, tuple(t.window for t in footprint(path, band, data.grid)))
+
+    risk = {name: source(name) for name in data.risk_names
+            if name.startswith("hydroplaning_risk") or name == "min_pm_g"}
+    return risk, {name: source(f"wft_{name}") for name in data.wet_names}
 
 
 def raster_layers(risk: dict, wft: dict, wet_names: list[str]) -> list:
-    """The grids written as raster tables and GeoTIFFs, each with its unit, description and title."""
+    """The grids written as raster tables and GeoTIFFs, each with its unit, description and title.
+
+    *risk* (band name of risk.tif -> grid) and *wft* (rain class -> grid) hold arrays or
+    :class:`~hydrorisk_gis.io.geopackage.BandSource` (read window by window when written).
+    """
     from hydrorisk_gis.io.geopackage import RasterLayer
 
     hr_parts = {m: risk[part_band(m)] for m in MECHANISMS}
@@ -403,7 +603,7 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
     from hydrorisk_gis.io.atomic import output_set, sha256_of
     from hydrorisk_gis.io.geopackage import run_timestamp, write_qml_sidecar, write_risk_geopackage, write_tiled_geotiff
     from hydrorisk_gis.ops.agency_tables import check_units, hotspots_table, segments_table
-    from hydrorisk_gis.ops.aggregate import find_hotspots, hotspot_threshold_for, segment_statistics
+    from hydrorisk_gis.ops.aggregate import hotspot_threshold_for, segment_statistics_from_cells
 
     t0 = time.perf_counter()
     check_units(units)
@@ -414,25 +614,18 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
     threshold_given = hotspot_threshold_for(hotspot_on, hotspot_threshold)
     data = read_package_inputs(work)
     reference = network_reference(work)
-    grid, risk, operating = data.grid, data.risk, data.operating
+    grid = data.grid
     config_texts, config_sums = config_metadata(config_path) if config_path is not None else ({}, {})
 
-    hr = risk["hydroplaning_risk"]
-    hr_parts = {m: risk[part_band(m)] for m in MECHANISMS}
-    min_pm = risk.get("min_pm_g")
-    chosen = hr_parts["film"] if hotspot_on == "film" else hr
+    # every grid is read tile by tile over the tiles holding its data (the road's footprint), not the box
+    flat, chosen = chosen_cells(data, part_band("film") if hotspot_on == "film" else "hydroplaning_risk")
     threshold_used = effective_hotspot_threshold(chosen, threshold_given, quantile=hotspot_quantile)
-    chosen_max = float(np.nanmax(chosen)) if np.isfinite(chosen).any() else float("nan")
-    seg_stats = segment_statistics(data.segments, segment_id_grid=operating["segment_id"], hr=hr, hr_parts=hr_parts,
-                                   wft_mm_by_class=data.wft, min_pm_g=min_pm, cell_area_m2=grid.resolution_m ** 2,
-                                   rank_by=rank_by, ponded=data.ponded)
-    hotspots = find_hotspots(hr, transform=grid.transform, crs=grid.crs, threshold=threshold_used,
-                             hr_parts=hr_parts, on=hotspot_on, min_area_m2=hotspot_min_area_m2,
-                             dominant_rain_class=risk.get("dominant_rain_class"),
-                             dominant_vehicle_class=risk.get("dominant_vehicle_class"),
-                             rain_class_names=data.dominant_rain_names, vehicle_class_names=data.vehicle_names,
-                             station_m=operating.get("station_m"), segment_id_grid=operating["segment_id"],
-                             min_pm_g=min_pm, segments=data.segments)
+    chosen_max = float(chosen.max()) if chosen.size else float("nan")
+    seg_stats = segment_statistics_from_cells(data.segments, segment_cells(data), cell_area_m2=grid.resolution_m ** 2,
+                                              rank_by=rank_by)
+    hotspots = tiled_hotspots(data, above=flat[chosen >= threshold_used], threshold=threshold_used, on=hotspot_on,
+                              min_area_m2=hotspot_min_area_m2)
+    del flat, chosen
     part_text = "the film part of H_R" if hotspot_on == "film" else "H_R"
     if len(hotspots) == 0 and chosen_max < threshold_used:
         log.warning("no hotspot: %s is at most %.3g per pass, below the threshold %.3g; lower "
@@ -440,7 +633,7 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
                     part_text, chosen_max, threshold_used)
     seg_table = segments_table(seg_stats, crs=grid.crs, units=units, milepost_units=reference["units"])
     hot_table = hotspots_table(hotspots, crs=grid.crs, units=units, milepost_units=reference["units"])
-    layers = raster_layers(risk, data.wft, data.wet_names)
+    layers = raster_layers(*band_sources(data), data.wet_names)
 
     inputs = [data.risk_path, data.operating_path, data.segments_path, work / "rain_classes.json", work / "fleet.json",
               *data.wft_paths]
