@@ -265,3 +265,16 @@ def test_like_without_any_value_is_one_clear_line(site, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "no cell with a value" in err[0]
     assert not out.exists()
+
+
+def test_mem_mb_follows_the_footprint_cells():
+    """rain_classes is sized on the footprint's cells with grid.footprint: road, on the grid's with bbox
+    (the stage computes the surface's valid cells only)."""
+    from hydrorisk_gis.io.job_resources import MARGIN, RULE_MEMORY, GridSize, mem_mb
+
+    box = GridSize(11_400, 11_400)  # a 4 km 45-degree corridor at 0.25 m
+    road = GridSize(11_400, 11_400, footprint_cells=3_200_000)
+    model = RULE_MEMORY["rain_classes"]
+    expected = math.ceil(MARGIN * (model.base_mb + model.grid_bytes * 3_200_000 / 1e6) / 100) * 100
+    assert mem_mb("rain_classes", grid=road) == expected < mem_mb("rain_classes", grid=box) / 5
+    assert mem_mb("rain_classes", grid=road, footprint="bbox") == mem_mb("rain_classes", grid=box)

@@ -25,14 +25,17 @@ rasterio and dask (≈ 230–300 MB), ``grid_bytes`` what a rule holds per cell 
 bounding-box grid (the stages that read or write whole bands), ``tile_bytes`` what a
 worker holds per cell of its tile. The whole-grid stages scale with the bounding box,
 not the pavement: a long diagonal corridor costs far more than its lane-km — except
-``surface`` and ``operating``, which with ``grid.footprint: road`` (the default) work
-tile by tile over the road footprint (docs/workflow.md "Only road cells"): for them G
+``surface``, ``operating`` and ``rain_classes`` (:data:`FOOTPRINT_RULES`), which with
+``grid.footprint: road`` (the default) work tile by tile over the road footprint
+(docs/workflow.md "Only road cells"; ``rain_classes`` computes the cells where the
+surface has a value): for them G
 is the footprint's cells F (:func:`footprint_cells`: the centrelines' length × twice
 ``grid.buffer_m + grid.footprint_half_width_m``, or the pavement polygons' area plus
 perimeter × ``grid.buffer_m``), when F is known and smaller than the grid. Measured
 with ``benchmarks/bench_road_tiles.py`` (17 Dec 2026): 390 / 423 MB (``surface``) and
 386 / 637 MB (``operating``) on 45° corridors of 1 / 4 km (0.8 / 3.2 M footprint cells,
-130 M grid cells at 4 km), under the ``grid_bytes`` envelopes below applied to F.
+130 M grid cells at 4 km), and 285 MB (``rain_classes``) on the 1 km one, under the
+``grid_bytes`` envelopes below applied to F.
 :data:`MARGIN` covers what the benchmarks did not vary (more vehicle classes, rain
 classes or scenarios than the demo's 4 × 6 × 2; other DEM and scan sizes).
 """
@@ -79,7 +82,10 @@ RULE_MEMORY: dict[str, RuleMemory] = {
     "wft": RuleMemory(250, 0, 220, "bench_wft.py, bench_dynamic.py --memory (14 Dec)"),
     # hybrid (and the empirical solvers, not measured) also grow with the grid
     "wft_hybrid": RuleMemory(250, 170, 220, "hybrid: 356 / 1032 MB; 1609, 2391 MB at 8.64, 17.2 M (14 Dec)"),
-    "rain_classes": RuleMemory(280, 60, 0, "297 / 347 MB; 468 MB at 8.64 M (14 Dec, row blocks)"),
+    # rain_classes computes the road footprint's cells only (the --like surface's valid cells), tile by tile:
+    # 285 MB at 0.80 M footprint cells of 8.46 M (1 km diagonal demo, 17 Dec 2026; 463 MB before, whole grid)
+    "rain_classes": RuleMemory(280, 60, 0, "297 / 347 MB; 468 MB at 8.64 M (14 Dec, row blocks); 285 MB at 0.80 M "
+                                           "footprint cells (17 Dec, footprint tiles)"),
     "potential": RuleMemory(500, 130, 0, "538 / 922 MB; 1189 MB at 8.64 M (14 Dec, row blocks)"),
     "risk": RuleMemory(350, 285, 0, "523 / 1549 MB; 1614 MB at 8.64 M (14 Dec, row blocks)"),
     "package": RuleMemory(250, 185, 0, "331 / 1009 MB; 1314, 2831 MB at 8.64, 17.2 M (14 Dec)"),
@@ -95,7 +101,7 @@ RULE_MEMORY: dict[str, RuleMemory] = {
 #: WFT solvers whose memory is flat in the grid (tiled end to end).
 TILED_WFT_SOLVERS = ("kinematic", "dynamic")
 #: Rules that, with ``grid.footprint: road``, hold the road footprint's cells, not the grid's.
-FOOTPRINT_RULES = ("surface", "operating")
+FOOTPRINT_RULES = ("surface", "operating", "rain_classes")
 
 
 @dataclass(frozen=True)
