@@ -200,3 +200,41 @@ def test_rasters_written_by_window_equal_the_whole_array(work, tmp_path):
     with rasterio.open(tmp_path / "tiled.tif") as src:
         assert src.descriptions == ("hydroplaning_risk",) and src.units == ("probability",)
         assert src.tags(1)["description"] == "H_R"
+
+
+def test_report_reads_over_the_footprint_equal_the_whole_grid(work, monkeypatch):
+    from hydrorisk_gis.report import grids
+    from hydrorisk_gis.report.grids import BandReader
+
+    monkeypatch.setattr(grids, "_STREAM_VALUES", WIDTH * 37)  # several row blocks in the whole-grid stream
+    tiles = footprint(work / "risk.tif", 1, GRID)
+    whole, tiled = BandReader(work / "risk.tif"), BandReader(work / "risk.tif", tiles=tiles)
+    for name in ("hydroplaning_risk", part_band("film")):
+        assert tiled.stats(name) == whole.stats(name)  # the same floats: the mean summed in the same order
+        for factors in ((1, 1), (3, 3), (7, 5), (1, 4)):
+            for window in (None, (100, 580, 50, 790)):
+                how = {name: "max", "min_pm_g": "centre"}
+                a, b = tiled.pooled(how, *factors, window=window), whole.pooled(how, *factors, window=window)
+                for key in how:
+                    np.testing.assert_array_equal(a.bands[key], b.bands[key])
+    assert np.isfinite(whole.pooled({"hydroplaning_risk": "max"}, 7, 5).bands["hydroplaning_risk"]).any()
+
+
+def test_hr_split_over_the_lanes_tiles_equals_the_whole_grid(tmp_path):
+    from qgis_client.synthetic_work import SHARES, make_work_folder
+
+    from hydrorisk_gis.report.build import lane_tiles
+    from hydrorisk_gis.report.split import wft_class_split_means
+
+    folder = make_work_folder(tmp_path / "work")
+    tiles = lane_tiles(folder)
+    assert tiles
+    shares = dict(zip([c["name"] for c in json.loads((folder / "fleet.json").read_text())["classes"]], SHARES))
+    with rasterio.open(folder / "risk.tif") as src:
+        scenario = src.tags()["primary_scenario"]
+    whole = wft_class_split_means(folder / "potential.tif", folder / "rain_classes.tif", shares, scenario=scenario,
+                                  block_values=5000)
+    tiled = wft_class_split_means(folder / "potential.tif", folder / "rain_classes.tif", shares, scenario=scenario,
+                                  block_values=5000, tiles=tiles)
+    assert whole["cells"] == tiled["cells"] > 0
+    np.testing.assert_array_equal(tiled["means"], whole["means"])

@@ -110,6 +110,23 @@ def build_report(work: str | os.PathLike, *, gpkg: str | os.PathLike, outdir: st
                              map_max_segments=map_max_segments, region=region, html_map=html_map)
 
 
+def lane_tiles(work: Path) -> list | None:
+    """The 256-cell tiles holding a travel-lane cell (finite ``speed_kmh`` of ``work/operating.tif``), or None.
+
+    H_P, H_R and their parts are evaluated on lane cells only (the potential stage's
+    ``valid`` needs a finite speed), so these tiles hold every cell with data of
+    potential.tif and risk.tif: the report reads them alone.  None (read the whole grid)
+    when operating.tif or its band is absent.
+    """
+    from hydrorisk_gis.io.rasters import band_names, read_grid_spec
+    from hydrorisk_gis.ops.package import footprint
+
+    path = work / "operating.tif"
+    if not path.is_file() or "speed_kmh" not in band_names(path):
+        return None
+    return footprint(path, band_names(path).index("speed_kmh") + 1, read_grid_spec(path))
+
+
 def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_segments, region, html_map) -> dict:
     from hydrorisk_gis.errors import DataFileError
     from hydrorisk_gis.io.atomic import read_json
@@ -142,9 +159,11 @@ def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_seg
     heavy = heaviest_class(params.rain_classes)
     wft_path = work / "wft" / f"wft_{heavy['name']}.tif"
     routing_path = work / "routing.tif" if (work / "routing.tif").is_file() else None
+    lanes = lane_tiles(work)
     split = wft_class_split_means(work / "potential.tif", work / "rain_classes.tif",
-                                  {v.name: v.share for v in params.vehicles}, scenario=params.primary_scenario)
-    risk = BandReader(risk_path, what="risk raster")
+                                  {v.name: v.share for v in params.vehicles}, scenario=params.primary_scenario,
+                                  tiles=lanes)
+    risk = BandReader(risk_path, what="risk raster", tiles=lanes)
     parts_mean = {m: risk.stats(part_band(m))["mean"] for m in MECHANISMS}
 
     data: dict = {}
@@ -152,12 +171,13 @@ def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_seg
     path, data["fig2_hp_vs_pm"] = figure_hp_vs_pm(params.vehicles, outdir / "fig2_hp_vs_pm.png")
     written.append(path)
     path, data["fig4_wft_flow"] = figure_wft_flow(wft_path, heavy, outdir / "fig4_wft_flow.png",
-                                                  routing_path=routing_path, units=units, max_cells=map_max_cells)
+                                                  routing_path=routing_path, units=units, max_cells=map_max_cells,
+                                                  footprint=True)
     written.append(path)
     path, data["fig5_pe_pm"] = figure_pe_pm(worst, outdir / "fig5_pe_pm.png", vehicles=params.vehicles, units=units)
     written.append(path)
     path, data["risk_map"] = figure_risk_map(risk_path, hotspots, outdir / "risk_map.png", units=units,
-                                             max_cells=map_max_cells)
+                                             max_cells=map_max_cells, tiles=lanes)
     written.append(path)
     written.append(figure_hr_split(split, outdir / "hr_split.png", parts_mean=parts_mean))
     table = hotspot_table(hotspots, units)

@@ -9,7 +9,12 @@ quantity (WFT, H_R: a thin rut or a small hotspot stays visible, the map errs on
 side of risk) and the block's centre cell for flow directions.  Grids within the
 budget are read whole, as before (the demo's figures are unchanged).
 
-Means and maxima over the whole grid are streamed in row blocks.
+Means and maxima over the whole grid are streamed in row blocks.  A reader given the
+**footprint** of its file (``tiles``: the 256-cell tiles that hold every cell with
+data, :func:`hydrorisk_gis.ops.package.footprint` of the lanes' ``speed_kmh`` for the
+stage rasters computed on the lanes only) reads those tiles alone: the maps, maxima and
+means are the same (the cells off the footprint are nodata) and the work follows the
+pavement, not the grid's bounding box.
 """
 
 from __future__ import annotations
@@ -74,10 +79,12 @@ class BandReader:
         What the file is, for error messages.
     """
 
-    def __init__(self, path: str | os.PathLike, *, what: str = "raster"):
+    def __init__(self, path: str | os.PathLike, *, what: str = "raster", tiles: list | None = None):
         from hydrorisk_gis.io.rasters import GridSpec, open_raster
 
         self.path, self.what = Path(path), what
+        #: tiles (:class:`hydrorisk_gis.ops.blocks.Tile`) holding every cell with data; None: the whole grid
+        self.tiles = None if tiles is None else list(tiles)
         with open_raster(self.path, what=what) as src:
             self.names = [d or f"band_{i + 1}" for i, d in enumerate(src.descriptions)]
             self.grid = GridSpec(src.transform, src.crs, src.width, src.height)
@@ -125,11 +132,13 @@ class BandReader:
         """
         names = list(how)
         r0w, r1w, c0w, c1w = window or (0, self.grid.height, 0, self.grid.width)
-        if f_rows == 1 and f_cols == 1:
+        if f_rows == 1 and f_cols == 1 and self.tiles is None:
             return Pooled(self.window(names, r0w, r1w, c0w, c1w), 1, 1)
         height, width = r1w - r0w, c1w - c0w
         n_r, n_c = math.ceil(height / f_rows), math.ceil(width / f_cols)
         out = {n: np.full((n_r, n_c), np.nan) for n in names}
+        if self.tiles is not None:
+            return self._pooled_tiles(how, f_rows, f_cols, (r0w, r1w, c0w, c1w), out)
         rows_per_read = max(f_rows, _STREAM_VALUES // max(1, width) // f_rows * f_rows)
         for r0 in range(0, height, rows_per_read):
             r1 = min(height, r0 + rows_per_read)
@@ -154,10 +163,79 @@ class BandReader:
                 out[name][br0: br0 + nb] = pooled
         return Pooled(out, f_rows, f_cols)
 
+    def _pooled_tiles(self, how, f_rows, f_cols, window, out) -> Pooled:
+        """:meth:`pooled` over the footprint tiles only: the pooling blocks they touch, read whole.
+
+        A block's maximum is the largest over its cells, whichever tile they are in; a block's
+        centre cell is read with the block.  Blocks without a footprint cell stay NaN, as the
+        whole-grid read gives them (all their cells are nodata).
+        """
+        r0w, r1w, c0w, c1w = window
+        names = list(how)
+        for t in self.tiles:
+            a0, a1 = max(t.r0, r0w), min(t.r0 + t.nr, r1w)
+            b0, b1 = max(t.c0, c0w), min(t.c0 + t.nc, c1w)
+            if a0 >= a1 or b0 >= b1:
+                continue
+            # the pooling blocks the tile touches, whole (clipped to the window)
+            br0, br1 = (a0 - r0w) // f_rows, math.ceil((a1 - r0w) / f_rows)
+            bc0, bc1 = (b0 - c0w) // f_cols, math.ceil((b1 - c0w) / f_cols)
+            rr0, rr1 = r0w + br0 * f_rows, min(r1w, r0w + br1 * f_rows)
+            cc0, cc1 = c0w + bc0 * f_cols, min(c1w, c0w + bc1 * f_cols)
+            block = self.window(names, rr0, rr1, cc0, cc1)
+            for name in names:
+                values = block[name]
+                nb_r, nb_c = br1 - br0, bc1 - bc0
+                if how[name] == "max":
+                    padded = np.pad(values, ((0, nb_r * f_rows - values.shape[0]), (0, nb_c * f_cols - values.shape[1])),
+                                    constant_values=np.nan)
+                    padded = np.where(np.isnan(padded), -np.inf, padded)
+                    pooled = padded.reshape(nb_r, f_rows, nb_c, f_cols).max(axis=(1, 3))
+                    target = out[name][br0:br1, bc0:bc1]
+                    merged = np.fmax(target, np.where(np.isneginf(pooled), np.nan, pooled))
+                    out[name][br0:br1, bc0:bc1] = merged
+                elif how[name] == "centre":
+                    rows = np.minimum(np.arange(nb_r) * f_rows + f_rows // 2, values.shape[0] - 1)
+                    cols = np.minimum(np.arange(nb_c) * f_cols + f_cols // 2, values.shape[1] - 1)
+                    out[name][br0:br1, bc0:bc1] = values[np.ix_(rows, cols)]
+                else:
+                    raise ValueError(f"unknown pooling {how[name]!r}")
+        return Pooled(out, f_rows, f_cols)
+
+    def _tile_stats(self, name: str) -> dict:
+        """:meth:`stats` over the footprint tiles: the cells gathered in row-major order, summed per
+        row block of the whole-grid stream (the same sum, to the bit)."""
+        flats, values = [], []
+        for t in self.tiles:
+            v = self.window([name], t.r0, t.r0 + t.nr, t.c0, t.c0 + t.nc)[name]
+            ok = np.isfinite(v)
+            if ok.any():
+                rows, cols = np.nonzero(ok)
+                flats.append((rows + t.r0).astype(np.int64) * self.grid.width + (cols + t.c0))
+                values.append(v[ok])
+        if not flats:
+            return {"count": 0, "mean": float("nan"), "max": float("nan"), "argmax": None, "bbox": None}
+        flat = np.concatenate(flats)
+        order = np.argsort(flat, kind="stable")
+        flat, vals = flat[order], np.concatenate(values)[order]
+        rows, cols = flat // self.grid.width, flat % self.grid.width
+        per_block = max(1, _STREAM_VALUES // max(1, self.grid.width))
+        edges = np.searchsorted(rows, np.arange(0, self.grid.height + per_block, per_block))
+        total = 0.0
+        for e0, e1 in zip(edges[:-1], edges[1:]):
+            if e1 > e0:
+                total += float(vals[e0:e1].sum())
+        i = int(np.argmax(vals))  # the first of the largest, in row-major order
+        return {"count": int(vals.size), "mean": total / vals.size, "max": float(vals[i]),
+                "argmax": (int(rows[i]), int(cols[i])),
+                "bbox": (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1)}
+
     def stats(self, name: str) -> dict:
         """Streamed statistics of one band: finite ``count``, ``mean``, ``max``, the first cell of the
         maximum ``argmax`` (row, col; row-major, as ``numpy.nanargmax``) and ``bbox`` (r0, r1, c0, c1)
         of the finite cells (None when there is none)."""
+        if self.tiles is not None:
+            return self._tile_stats(name)
         count, total, best, arg = 0, 0.0, -np.inf, None
         row_any = np.zeros(self.grid.height, dtype=bool)
         col_any = np.zeros(self.grid.width, dtype=bool)

@@ -106,7 +106,7 @@ def _flow_source(wft: BandReader, routing: BandReader | None) -> tuple[BandReade
 
 def figure_wft_flow(wft_path: Path, class_info: dict, path: Path, *, routing_path: Path | None = None,
                     units: ReportUnits | None = None, max_cells: int | None = None,
-                    arrows_per_axis: int = 24) -> tuple[Path, dict]:
+                    arrows_per_axis: int = 24, footprint: bool = False) -> tuple[Path, dict]:
     """Seed Fig. 4: WFT of the heaviest rain class with flow vectors (overview and zoom on the deepest film).
 
     Parameters
@@ -122,6 +122,10 @@ def figure_wft_flow(wft_path: Path, class_info: dict, path: Path, *, routing_pat
         Units of the WFT (mm or in), the intensity and the window length.
     max_cells : int, optional
         Pool a panel with more cells than this (None: never).
+    footprint : bool
+        Find the 256-cell tiles where the WFT has a value first (one read of the band, tile
+        by tile) and read only those afterwards (the statistics, the map and its arrows);
+        the figure is the same.
 
     Returns
     -------
@@ -137,7 +141,13 @@ def figure_wft_flow(wft_path: Path, class_info: dict, path: Path, *, routing_pat
     reader = BandReader(wft_path, what="WFT raster")
     grid = reader.grid
     band = "wft_mm" if reader.has("wft_mm") else reader.names[0]
-    routing = BandReader(routing_path, what="routing raster") if routing_path is not None else None
+    tiles = None
+    if footprint:
+        from hydrorisk_gis.ops.package import footprint as tiles_with_data
+
+        tiles = tiles_with_data(wft_path, reader.names.index(band) + 1, grid)
+        reader = BandReader(wft_path, what="WFT raster", tiles=tiles)
+    routing = BandReader(routing_path, what="routing raster", tiles=tiles) if routing_path is not None else None
     flow = _flow_source(reader, routing)
     stats = reader.stats(band)
     peak = stats["argmax"] if stats["argmax"] is not None else (grid.height // 2, grid.width // 2)
@@ -226,7 +236,7 @@ def _draw_arrows(ax, panel: Panel, grid, aspect, arrows_per_axis: int) -> None:
 
 
 def figure_risk_map(risk_path: Path, hotspots, path: Path, *, units: ReportUnits | None = None,
-                    max_cells: int | None = None) -> tuple[Path, dict]:
+                    max_cells: int | None = None, tiles: list | None = None) -> tuple[Path, dict]:
     """H_R per cell and its film part in the classes of the QGIS style, hotspots outlined (and a zoom on hotspot 1).
 
     Panels: the total H_R over the whole grid, the film part (hydroplaning proper)
@@ -244,6 +254,10 @@ def figure_risk_map(risk_path: Path, hotspots, path: Path, *, units: ReportUnits
         Unit of the zoom window's length in its title.
     max_cells : int, optional
         Pool a whole-grid panel with more cells than this (block maximum).
+    tiles : list of Tile, optional
+        Tiles holding every cell of risk.tif with a value (the lanes' footprint,
+        :func:`hydrorisk_gis.report.build.lane_tiles`): only they are read; the figure is
+        the same.
 
     Returns
     -------
@@ -257,7 +271,7 @@ def figure_risk_map(risk_path: Path, hotspots, path: Path, *, units: ReportUnits
     from hydrorisk_gis.io.qgis_styles import risk_ramp
 
     units = units or ReportUnits("si")
-    reader = BandReader(risk_path, what="risk raster")
+    reader = BandReader(risk_path, what="risk raster", tiles=tiles)
     grid = reader.grid
     film = "hydroplaning_risk_film" if reader.has("hydroplaning_risk_film") else None
     ramp = risk_ramp()

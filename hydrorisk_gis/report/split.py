@@ -60,8 +60,21 @@ def _cache_mb(driver, other, n_bands: int, block_values: int) -> int:
     return max(256, int(math.ceil(1.25 * need / 2 ** 20)))
 
 
+def _narrowed(win, tiles):
+    """*win* cut to the columns of the *tiles* it meets (None when it meets none): the same cells with data, in the
+    same order, when every cell with data is in a tile."""
+    from rasterio.windows import Window
+
+    r0, r1, c0, c1 = win.row_off, win.row_off + win.height, win.col_off, win.col_off + win.width
+    hit = [t for t in tiles if t.r0 < r1 and t.r0 + t.nr > r0 and t.c0 < c1 and t.c0 + t.nc > c0]
+    if not hit:
+        return None
+    a, b = max(c0, min(t.c0 for t in hit)), min(c1, max(t.c0 + t.nc for t in hit))
+    return Window(a, r0, b - a, r1 - r0)
+
+
 def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str, float], *, scenario: str,
-                          block_values: int = _BLOCK_VALUES) -> dict:
+                          block_values: int = _BLOCK_VALUES, tiles: list | None = None) -> dict:
     """Mean over the pavement of each WFT class's part of H_R, by mechanism (Eq. 14 terms).
 
     Reads, in windows along the file's blocks (:func:`block_windows`, about *block_values*
@@ -70,7 +83,11 @@ def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str,
     ``potential.tif``, P(W|S) (``p_<w>``) of ``rain_classes.tif`` and the fleet shares
     P(V) *shares* (``{class: share}``, the run's fleet.json), and sums H_P·P(V)·P(W|S)
     per class and mechanism with :func:`hydrorisk_gis.ops.aggregate.wft_class_split`.
-    Cells count where every H_P and P(W|S) is finite (as in the risk stage).
+    Cells count where every H_P and P(W|S) is finite (as in the risk stage).  *tiles*
+    (:class:`hydrorisk_gis.ops.blocks.Tile`, optional): tiles holding every cell with a
+    finite H_P (the lanes' footprint: H_P is evaluated where ``speed_kmh`` is finite);
+    the windows are cut to the columns of the tiles they meet and those meeting none are
+    not read, which leaves every sum the same, to the bit.
 
     Returns
     -------
@@ -119,6 +136,10 @@ def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str,
     with rasterio.open(potential) as psrc, rasterio.open(rain_classes) as rsrc, \
             rasterio.Env(GDAL_CACHEMAX=_cache_mb(psrc, rsrc, n_read, block_values)):
         for win in block_windows(psrc, n_read, block_values):
+            if tiles is not None:
+                win = _narrowed(win, tiles)
+                if win is None:
+                    continue
             hp = psrc.read([pnames.index(b) + 1 for b in hp_bands], window=win).astype(np.float64)
             hp = hp.reshape(len(vehicles), len(classes), -1)
             mech = np.stack([psrc.read(pnames.index(b) + 1, window=win).ravel() if b in pnames
