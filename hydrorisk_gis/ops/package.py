@@ -182,6 +182,9 @@ def network_reference(work: str | os.PathLike) -> dict:
     return {"column": str(column), "units": units}
 
 
+#: GDAL block cache of the package stage (MB), as the report's (hydrorisk_gis.report.build.GDAL_CACHE_MB).
+GDAL_CACHE_MB = 256
+
 #: Tile edge (cells) of the reads over the road's footprint: the block of the stage GeoTIFFs and of the COGs.
 FOOTPRINT_TILE = 256
 
@@ -256,7 +259,7 @@ def read_package_inputs(work: str | os.PathLike) -> PackageInputs:
     grid = read_grid_spec(risk_path, what="risk raster")
     require_projected_metres(grid.crs, where=f"risk raster '{risk_path}'")
     operating_path = work / "operating.tif"
-    bands.update(index(operating_path, "operating raster", ["segment_id", "station_m"], ("segment_id",)))
+    bands.update(index(operating_path, "operating raster", ["segment_id", "station_m", "speed_kmh"], ("segment_id",)))
     require_same_grid(grid, read_grid_spec(operating_path, what="operating raster"), name_a=str(risk_path),
                       name_b=str(operating_path))
     wft_paths = []
@@ -294,6 +297,25 @@ def footprint(path: str | os.PathLike, band: int, grid, *, tile: int = FOOTPRINT
 
     tiles = [t for row in plan_tiles(grid.height, grid.width, block_rows=tile, tile_cols=tile) for t in row]
     return [t for t, keep in zip(tiles, occupied(path, band, tiles)) if keep]
+
+
+def lane_tiles(data: PackageInputs) -> list | None:
+    """The tiles holding a travel-lane cell (finite ``speed_kmh`` of operating.tif), or None without that band.
+
+    Every band of risk.tif has data on lane cells only (H_P, hence H_R, its parts and
+    the PM, is evaluated where the speed is finite: the potential stage's ``valid``), so
+    these tiles cover them: one scan of the operating raster (sparse off the road)
+    instead of one of each risk band.
+    """
+    if "speed_kmh" not in data.bands:
+        return None
+    path, band = data.bands["speed_kmh"]
+    return footprint(path, band, data.grid)
+
+
+def _risk_tiles(data: PackageInputs, key: str, lanes: list | None) -> list:
+    path, band = data.bands[key]
+    return lanes if lanes is not None and Path(path) == Path(data.risk_path) else footprint(path, band, data.grid)
 
 
 class WindowedBands:
@@ -363,12 +385,14 @@ def segment_cells(data: PackageInputs) -> dict[str, np.ndarray]:
     return out
 
 
-def chosen_cells(data: PackageInputs, key: str) -> tuple[np.ndarray, np.ndarray]:
-    """(flat indices row · width + col, values) of the finite cells of band *key*, in row-major order."""
-    path, band = data.bands[key]
+def chosen_cells(data: PackageInputs, key: str, *, lanes: list | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(flat indices row · width + col, values) of the finite cells of band *key*, in row-major order.
+
+    *lanes* (:func:`lane_tiles`): read over those tiles when *key* is a band of risk.tif.
+    """
     flats, values = [], []
     with WindowedBands({key: data.bands[key]}) as src:
-        for t in footprint(path, band, data.grid):
+        for t in _risk_tiles(data, key, lanes):
             v = src.read(key, t.window)
             ok = np.isfinite(v)
             rows, cols = np.nonzero(ok)
@@ -447,13 +471,17 @@ def tiled_hotspots(data: PackageInputs, *, above: np.ndarray, threshold: float, 
     return rank_hotspot_frame(merged, on)
 
 
-def band_sources(data: PackageInputs) -> tuple[dict, dict]:
-    """({risk band: BandSource}, {rain class: BandSource of its wft_mm}): the packaged grids, read over their tiles."""
+def band_sources(data: PackageInputs, *, lanes: list | None = None) -> tuple[dict, dict]:
+    """({risk band: BandSource}, {rain class: BandSource of its wft_mm}): the packaged grids, read over their tiles.
+
+    The tiles of the risk bands are *lanes* (:func:`lane_tiles`) when given; each WFT
+    raster's are those where its ``wft_mm`` has data (the film may reach past the lanes).
+    """
     from hydrorisk_gis.io.geopackage import BandSource
 
     def source(key):
         path, band = data.bands[key]
-        return BandSource(path, band, data.grid.shape, tuple(t.window for t in footprint(path, band, data.grid)))
+        return BandSource(path, band, data.grid.shape, tuple(t.window for t in _risk_tiles(data, key, lanes)))
 
     risk = {name: source(name) for name in data.risk_names
             if name.startswith("hydroplaning_risk") or name == "min_pm_g"}
@@ -600,6 +628,20 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
         Summary: counts, paths, the threshold used and the largest value of the chosen
         part, the milepost reference, and timing.
     """
+    import rasterio
+
+    # GDAL's block cache (default 5 % of the RAM) would keep every decoded block read or written: each
+    # block is used once here (risk.tif's pixel-interleaved blocks hold all its bands: 14 per tile read)
+    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+        return _build_package(work, output=output, rasters_dir=rasters_dir, tables_dir=tables_dir,
+                              config_path=config_path, hotspot_threshold=hotspot_threshold, hotspot_on=hotspot_on,
+                              hotspot_min_area_m2=hotspot_min_area_m2, hotspot_quantile=hotspot_quantile,
+                              rank_by=rank_by, units=units, project_name=project_name, region=region,
+                              timestamp=timestamp)
+
+
+def _build_package(work, *, output, rasters_dir, tables_dir, config_path, hotspot_threshold, hotspot_on,
+                   hotspot_min_area_m2, hotspot_quantile, rank_by, units, project_name, region, timestamp) -> dict:
     from hydrorisk_gis.io.atomic import output_set, sha256_of
     from hydrorisk_gis.io.geopackage import run_timestamp, write_qml_sidecar, write_risk_geopackage, write_tiled_geotiff
     from hydrorisk_gis.ops.agency_tables import check_units, hotspots_table, segments_table
@@ -618,7 +660,8 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
     config_texts, config_sums = config_metadata(config_path) if config_path is not None else ({}, {})
 
     # every grid is read tile by tile over the tiles holding its data (the road's footprint), not the box
-    flat, chosen = chosen_cells(data, part_band("film") if hotspot_on == "film" else "hydroplaning_risk")
+    lanes = lane_tiles(data)
+    flat, chosen = chosen_cells(data, part_band("film") if hotspot_on == "film" else "hydroplaning_risk", lanes=lanes)
     threshold_used = effective_hotspot_threshold(chosen, threshold_given, quantile=hotspot_quantile)
     chosen_max = float(chosen.max()) if chosen.size else float("nan")
     seg_stats = segment_statistics_from_cells(data.segments, segment_cells(data), cell_area_m2=grid.resolution_m ** 2,
@@ -633,7 +676,7 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
                     part_text, chosen_max, threshold_used)
     seg_table = segments_table(seg_stats, crs=grid.crs, units=units, milepost_units=reference["units"])
     hot_table = hotspots_table(hotspots, crs=grid.crs, units=units, milepost_units=reference["units"])
-    layers = raster_layers(*band_sources(data), data.wet_names)
+    layers = raster_layers(*band_sources(data, lanes=lanes), data.wet_names)
 
     inputs = [data.risk_path, data.operating_path, data.segments_path, work / "rain_classes.json", work / "fleet.json",
               *data.wft_paths]

@@ -124,7 +124,7 @@ def lane_tiles(work: Path) -> list | None:
     path = work / "operating.tif"
     if not path.is_file() or "speed_kmh" not in band_names(path):
         return None
-    return footprint(path, band_names(path).index("speed_kmh") + 1, read_grid_spec(path))
+    return footprint(path, band_names(path).index("speed_kmh") + 1, read_grid_spec(path))  # as ops.package.lane_tiles
 
 
 def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_segments, region, html_map) -> dict:
