@@ -135,15 +135,19 @@ def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str,
     n_read = len(hp_bands) + len(mech_bands) + len(classes)
     with rasterio.open(potential) as psrc, rasterio.open(rain_classes) as rsrc, \
             rasterio.Env(GDAL_CACHEMAX=_cache_mb(psrc, rsrc, n_read, block_values)):
+        present_mech = [b for b in mech_bands if b in pnames]
         for win in block_windows(psrc, n_read, block_values):
             if tiles is not None:
                 win = _narrowed(win, tiles)
                 if win is None:
                     continue
-            hp = psrc.read([pnames.index(b) + 1 for b in hp_bands], window=win).astype(np.float64)
-            hp = hp.reshape(len(vehicles), len(classes), -1)
-            mech = np.stack([psrc.read(pnames.index(b) + 1, window=win).ravel() if b in pnames
-                             else np.zeros(win.height * win.width) for b in mech_bands]).astype(np.float64)
+            # the H_P and mechanism bands in one read: a band read alone from the pixel-interleaved
+            # strips decodes them again for each band (35 of 43 s on the 1 km diagonal demo)
+            stack = psrc.read([pnames.index(b) + 1 for b in hp_bands + present_mech], window=win)
+            hp = stack[:len(hp_bands)].astype(np.float64).reshape(len(vehicles), len(classes), -1)
+            read_mech = dict(zip(present_mech, stack[len(hp_bands):]))
+            mech = np.stack([read_mech[b].ravel() if b in read_mech else np.zeros(win.height * win.width)
+                             for b in mech_bands]).astype(np.float64)
             p_w = rsrc.read([rnames.index(f"p_{w}") + 1 for w in classes], window=win).astype(np.float64)
             p_w = p_w.reshape(len(classes), -1)
             ok = np.all(np.isfinite(hp.reshape(-1, hp.shape[-1])), axis=0) & np.all(np.isfinite(p_w), axis=0)
