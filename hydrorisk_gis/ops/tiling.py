@@ -27,6 +27,7 @@ kernels release the GIL):
 
 from __future__ import annotations
 
+import heapq
 import logging
 import os
 import shutil
@@ -421,9 +422,12 @@ def run_tile_dag(grid: TileGrid, edges: Iterable[tuple[int, int]], solve: Callab
         Flow from one tile into another.
     solve : callable(tile) -> bool
         Solves one tile from its halo, stores its results and perimeter, and returns
-        True when its perimeter changed.  Tiles of a strongly connected group (flow
-        crossing back and forth) are solved in turn until none changes; every other
-        tile is solved once, after all its upstream tiles.
+        True when its perimeter changed.  Every tile outside a strongly connected
+        group is solved once, after all its upstream tiles.  In a strongly connected
+        group (flow crossing back and forth between tiles) each tile is solved once and
+        then again only when a tile that sends it flow changed its perimeter (a work
+        list in tile-index order), until none changes; the cells' flow graph is acyclic,
+        so the converged values are the same bits in any order of solves.
     workers : int
         Dask threads.
 
@@ -456,20 +460,37 @@ def run_tile_dag(grid: TileGrid, edges: Iterable[tuple[int, int]], solve: Callab
     counter = {"solves": 0}
     lock = threading.Lock()
 
+    receivers: dict[int, list[int]] = {}
+    for a, b in edges:
+        if label[a] == label[b]:
+            receivers.setdefault(a, []).append(b)
+
     def run_group(group: int, *_deps):
         idxs = members[group]
-        sweeps = 0
-        while True:
-            sweeps += 1
-            changed = False
-            for idx in idxs:
-                changed |= bool(solve(tiles[idx]))
+        if len(idxs) == 1:
+            solve(tiles[idxs[0]])
             with lock:
-                counter["solves"] += len(idxs)
-            if len(idxs) == 1 or not changed:
-                break
-            if sweeps > 4 * len(idxs) * grid.tile_size + 8:  # pragma: no cover
+                counter["solves"] += 1
+            return group
+        # a work list: a tile is solved again only after a tile sending it flow changed
+        # (a sweep of the whole group per change made a long group cost its size squared)
+        heap = sorted(idxs)
+        queued = set(idxs)
+        limit = 4 * len(idxs) * grid.tile_size * len(idxs) + 8
+        solves = 0
+        while heap:
+            idx = heapq.heappop(heap)
+            queued.discard(idx)
+            solves += 1
+            if solve(tiles[idx]):
+                for nxt in receivers.get(idx, ()):
+                    if nxt not in queued:
+                        queued.add(nxt)
+                        heapq.heappush(heap, nxt)
+            if solves > limit:  # pragma: no cover - the cells' flow graph is acyclic
                 raise RuntimeError(f"{what}: tiles {idxs} did not converge")
+        with lock:
+            counter["solves"] += solves
         return group
 
     delayed = {}
