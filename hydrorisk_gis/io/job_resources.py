@@ -25,7 +25,7 @@ rasterio and dask (≈ 230–300 MB), ``grid_bytes`` what a rule holds per cell 
 bounding-box grid (the stages that read or write whole bands), ``tile_bytes`` what a
 worker holds per cell of its tile. The whole-grid stages scale with the bounding box,
 not the pavement: a long diagonal corridor costs far more than its lane-km — except
-``surface``, ``operating`` and ``rain_classes`` (:data:`FOOTPRINT_RULES`), which with
+``surface``, ``operating``, ``rain_classes`` and ``package`` (:data:`FOOTPRINT_RULES`), which with
 ``grid.footprint: road`` (the default) work tile by tile over the road footprint
 (docs/workflow.md "Only road cells"; ``rain_classes`` computes the cells where the
 surface has a value): for them G
@@ -88,7 +88,10 @@ RULE_MEMORY: dict[str, RuleMemory] = {
                                            "footprint cells (17 Dec, footprint tiles)"),
     "potential": RuleMemory(500, 130, 0, "538 / 922 MB; 1189 MB at 8.64 M (14 Dec, row blocks)"),
     "risk": RuleMemory(350, 285, 0, "523 / 1549 MB; 1614 MB at 8.64 M (14 Dec, row blocks)"),
-    "package": RuleMemory(250, 185, 0, "331 / 1009 MB; 1314, 2831 MB at 8.64, 17.2 M (14 Dec)"),
+    # package reads the lanes' tiles only (ops.package.lane_tiles) and caps GDAL's cache at 256 MB: 269 MB
+    # on the 1 km diagonal demo (8.46 M box cells; 1623 MB before, whole grids), 17 Dec 2026
+    "package": RuleMemory(450, 185, 0, "331 / 1009 MB; 1314, 2831 MB at 8.64, 17.2 M (14 Dec, whole grids); 269 MB "
+                                       "on the 8.46 M-cell 1 km diagonal (17 Dec, lanes' tiles, 256 MB GDAL cache)"),
     "figures": RuleMemory(350, 20, 0, "359 / 409 MB (time -v; 346 MB Snakemake benchmark on the demo), 17 Dec after "
                                       "hydrorisk_gis/report: pooled maps, block-wise H_R split, 256 MB GDAL cache"),
     # split runs (split:): the plan and a part's network read the network's lines only; the
@@ -101,7 +104,7 @@ RULE_MEMORY: dict[str, RuleMemory] = {
 #: WFT solvers whose memory is flat in the grid (tiled end to end).
 TILED_WFT_SOLVERS = ("kinematic", "dynamic")
 #: Rules that, with ``grid.footprint: road``, hold the road footprint's cells, not the grid's.
-FOOTPRINT_RULES = ("surface", "operating", "rain_classes")
+FOOTPRINT_RULES = ("surface", "operating", "rain_classes", "package")
 
 
 @dataclass(frozen=True)
