@@ -115,10 +115,10 @@ def test_footprint_rules_are_sized_on_the_footprint():
     rule the grid's; bbox mode or an unknown footprint takes the grid."""
     box = GridSize(11_400, 11_400)  # a 4 km 45-degree corridor at 0.25 m
     road = GridSize(11_400, 11_400, footprint_cells=3_200_000)
-    for rule in ("surface", "operating"):
+    for rule in ("surface", "operating", "package"):
         assert mem_mb(rule, grid=road) < mem_mb(rule, grid=box) / 10
         assert mem_mb(rule, grid=road, footprint="bbox") == mem_mb(rule, grid=box)
-    for rule in ("potential", "risk", "package"):
+    for rule in ("potential", "risk"):
         assert mem_mb(rule, grid=road) == mem_mb(rule, grid=box)
     assert GridSize(10, 10, footprint_cells=10 ** 6).cells_for("surface") == 100
 
