@@ -530,6 +530,31 @@ def rain_tiles(grid: GridSpec, *, layers: int, block_rows: int = 512) -> list[li
     return blocks
 
 
+#: Ceiling (MB) of GDAL's block cache while ``rain_classes.tif`` is written (:func:`write_cache_mb`).
+WRITE_CACHE_MAX_MB = 512
+
+
+def write_cache_mb(tiles, *, bands: int, block: int = 256) -> int:
+    """GDAL block cache (MB) to write *tiles* in row order without writing a GeoTIFF block twice.
+
+    The tiles (lattice blocks) straddle the file's *block*-cell GeoTIFF blocks, so a
+    block a tile row starts is finished by the next one: the cache holds the float32
+    blocks of every band that two consecutive tile rows touch, plus 8 MB, between 16 MB
+    and :data:`WRITE_CACHE_MAX_MB` (a block flushed early is written again, correctly).
+    GDAL's default (5 % of RAM) kept every block written so far, so the stage's memory
+    grew with the footprint: 613 MB on a 4 km 45° road, 260 MB with a 64 MB cache.
+    """
+    rows: dict[int, set] = {}
+    for t in tiles:
+        rows.setdefault(t.block, set()).update(
+            (i, j) for i in range(t.r0 // block, (t.r0 + t.nr - 1) // block + 1)
+            for j in range(t.c0 // block, (t.c0 + t.nc - 1) // block + 1))
+    keys = sorted(rows)
+    most = max((len(rows[a] | rows.get(b, set())) for a, b in zip(keys, keys[1:] + [None])), default=0)
+    mb = most * bands * block * block * 4 / 2 ** 20
+    return int(min(WRITE_CACHE_MAX_MB, max(16, math.ceil(mb) + 8)))
+
+
 def _on_cells(value, footprint):
     """A climate value on the footprint's cells: a scalar stays one, an array (nr, nc) is compressed."""
     return value if np.ndim(value) == 0 else np.asarray(value)[footprint]
@@ -744,7 +769,10 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
         raise DataFileError(f"the working-grid raster (--like) '{like}' has no cell with a value (band 1 is nodata "
                             "everywhere): rain classes are computed where it has one; give the surface of the road "
                             "(work/surface.tif) or a raster valid on the cells to evaluate")
-    with TileWriter(out_path, band_names, grid, dtype="float32", nodata=float("nan"), units="probability") as writer:
+    cache_mb = write_cache_mb([t for t, k in zip(flat, keep or [True] * len(flat)) if k], bands=len(band_names))
+    # rasterio hands an integer GDAL_CACHEMAX to GDALSetCacheMax64: bytes, not MB (and restores it on exit)
+    with rasterio.Env(GDAL_CACHEMAX=cache_mb * 2 ** 20), \
+            TileWriter(out_path, band_names, grid, dtype="float32", nodata=float("nan"), units="probability") as writer:
         with TileRunner(scheduler or Scheduler()) as runner:
             for tiles, results in run_row_blocks(partial(rain_tile, spec), blocks, runner=runner,
                                                  label="rain classes", keep=keep):
