@@ -127,6 +127,20 @@ def _require_shape(name: str, array: np.ndarray | None, shape: tuple[int, int]) 
         )
 
 
+def _check_request(segments, rank_by: str, *, has_parts: bool = True) -> None:
+    """One clear error for an unknown *rank_by*, a segments table without ``segment_id``, or a film rank without parts."""
+    if rank_by not in RANK_FIELDS:
+        raise InvalidArgumentError(f"rank_by must be one of {', '.join(RANK_FIELDS)}; got {rank_by!r}")
+    if "segment_id" not in segments.columns:
+        raise InvalidArgumentError(
+            f"segments table has no 'segment_id' column (columns: {', '.join(map(str, segments.columns))}); "
+            "it must be the segments layer written by `hydrorisk operating`"
+        )
+    if not has_parts and "film" in rank_by:
+        raise InvalidArgumentError(f"rank_by {rank_by!r} needs the film part of H_R (hr_parts), which was not given; "
+                                   "rank by hr_cell_p95, hr_max, hr_mean or exposures_per_year instead")
+
+
 def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
                        hr_parts: dict[str, np.ndarray] | None = None,
                        wft_mm_by_class: dict[str, np.ndarray] | None = None,
@@ -181,22 +195,14 @@ def segment_statistics(segments, *, segment_id_grid: np.ndarray, hr: np.ndarray,
         and ``film_exposures_per_year`` (see the module docstring; NaN where
         ``lane_aadt`` is unknown) and ``rank``.
     """
-    if rank_by not in RANK_FIELDS:
-        raise InvalidArgumentError(f"rank_by must be one of {', '.join(RANK_FIELDS)}; got {rank_by!r}")
-    if "segment_id" not in segments.columns:
-        raise InvalidArgumentError(
-            f"segments table has no 'segment_id' column (columns: {', '.join(map(str, segments.columns))}); "
-            "it must be the segments layer written by `hydrorisk operating`"
-        )
+    _check_request(segments, rank_by)
     hr = np.asarray(hr, dtype=np.float64)
     shape = hr.shape
     _require_shape("segment_id grid", segment_id_grid, shape)
     _require_shape("min_pm_g", min_pm_g, shape)
     _require_shape("ponded", ponded, shape)
     parts = _check_parts(hr_parts, shape)
-    if parts is None and "film" in rank_by:
-        raise InvalidArgumentError(f"rank_by {rank_by!r} needs the film part of H_R (hr_parts), which was not given; "
-                                   "rank by hr_cell_p95, hr_max, hr_mean or exposures_per_year instead")
+    _check_request(segments, rank_by, has_parts=parts is not None)
     wft_mm_by_class = dict(wft_mm_by_class or {})
     for name, grid in wft_mm_by_class.items():
         _require_shape(f"wft_{name}", grid, shape)
@@ -227,17 +233,9 @@ def segment_statistics_from_cells(segments, columns: dict[str, np.ndarray], *, c
     parts, all or none), ``wft_max_<k>_mm``, ``min_pm_g`` and ``ponded`` (bool) when
     known.  The result is that of :func:`segment_statistics`.
     """
-    if rank_by not in RANK_FIELDS:
-        raise InvalidArgumentError(f"rank_by must be one of {', '.join(RANK_FIELDS)}; got {rank_by!r}")
-    if "segment_id" not in segments.columns:
-        raise InvalidArgumentError(
-            f"segments table has no 'segment_id' column (columns: {', '.join(map(str, segments.columns))}); "
-            "it must be the segments layer written by `hydrorisk operating`"
-        )
+    _check_request(segments, rank_by)
     has_parts = all(f"hr_{m}" in columns for m in MECHANISMS)
-    if not has_parts and "film" in rank_by:
-        raise InvalidArgumentError(f"rank_by {rank_by!r} needs the film part of H_R (hr_parts), which was not given; "
-                                   "rank by hr_cell_p95, hr_max, hr_mean or exposures_per_year instead")
+    _check_request(segments, rank_by, has_parts=has_parts)
     wft_columns = [c for c in columns if c.startswith("wft_max_") and c.endswith("_mm")]
     has_pm, has_ponded = "min_pm_g" in columns, "ponded" in columns
     cells = pd.DataFrame(columns)
