@@ -123,6 +123,19 @@ def test_plan_tiles_cover_the_grid_exactly_once():
         plan_tiles(37, 53, block_rows=0)
 
 
+def test_tile_columns_widen_short_blocks_to_whole_multiples():
+    # brute force: the smallest multiple of tile_cols holding min_cells cells, or 0 (full width)
+    for tile_cols, rows, width, cells in [(512, 16, 64000, 1 << 17), (512, 256, 2449, 1 << 17), (10, 3, 200, 95),
+                                          (7, 16, 53, 1), (512, 16, 4000, 1 << 17), (0, 16, 64000, 1 << 17)]:
+        want = 0
+        if tile_cols:
+            want = next(k * tile_cols for k in range(1, 10 ** 6) if k * tile_cols * rows >= cells)
+            want = 0 if want >= width else want
+        assert blocks.tile_columns(tile_cols, rows, width, min_cells=cells) == want
+    assert blocks.tile_columns(512, 16, 64000) == 8192  # the 16 km straight corridor's potential blocks
+    assert blocks.tile_columns(512, 256, 2449) == 512  # the demo's: unchanged
+
+
 CHUNKINGS = [(16, 0, 1), (16, 32, 1), (32, 50, 2), (48, 17, 2), (256, 0, 2)]  # block rows, tile columns, threads
 
 
@@ -138,9 +151,11 @@ def test_potential_tiles_equal_the_untiled_numpy_block(site, reference, tmp_path
 
 def test_potential_file_bytes_do_not_follow_the_tiles_or_threads(site, tmp_path):
     digests = set()
-    for i, (block_rows, tile_cols, workers) in enumerate([(32, 0, 1), (32, 24, 2), (32, 100, 1)]):
+    for i, (block_rows, tile_cols, workers, widen) in enumerate([(32, 0, 1, 0), (32, 24, 2, 0), (32, 100, 1, 0),
+                                                                  (16, 8, 2, 16 * 40)]):
         out = tmp_path / f"p{i}.tif"
-        potential_raster(out, _inputs(site), block_rows=block_rows, tile_cols=tile_cols, workers=workers)
+        potential_raster(out, _inputs(site), block_rows=block_rows, tile_cols=tile_cols, workers=workers,
+                         min_tile_cells=widen)  # the last: tiles of 8 columns widened to 40
         digests.add(_sha(out))
     assert len(digests) == 1
 

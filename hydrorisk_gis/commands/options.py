@@ -202,8 +202,9 @@ memory_limit = click.option(
 #: ``--tile-cols``: columns per tile of a per-cell stage.
 tile_cols = click.option(
     "--tile-cols", type=Number(int, low=0, what="columns per tile, 0 = full width", example="512"), default=512,
-    show_default=True, help="Columns per tile (0 = the full width); tiles without a travel-lane cell are skipped. "
-                            "Sets the work per task, not the result.")
+    show_default=True, help="Columns per tile (0 = the full width), widened to a multiple holding at least 131072 cells "
+                            "where the row blocks are short (a very wide grid); tiles without a travel-lane cell "
+                            "are skipped. Sets the work per task, not the result.")
 
 
 def output(help: str, *, name: str = "output", required: bool = True):

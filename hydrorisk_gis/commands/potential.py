@@ -64,7 +64,7 @@ def command(operating, surface, mpd, wft, fleet_path, surface_types, scenarios, 
 
     from hydrorisk_gis.errors import InvalidArgumentError
     from hydrorisk_gis.ops.fleet import load_fleet_json
-    from hydrorisk_gis.ops.blocks import parse_scheduler
+    from hydrorisk_gis.ops.blocks import MIN_TILE_CELLS, parse_scheduler
     from hydrorisk_gis.ops.potential import (PotentialInputs, WftClass, parse_scenario, parse_surface_type,
                                              potential_raster)
 
@@ -95,7 +95,8 @@ def command(operating, surface, mpd, wft, fleet_path, surface_types, scenarios, 
                              speed_quantiles=speed_quantiles)
     inputs.check()
     runner = parse_scheduler(scheduler, workers=workers, memory_limit=memory_limit)
-    summary = potential_raster(output, inputs, block_rows=block_rows, tile_cols=tile_cols, scheduler=runner)
+    summary = potential_raster(output, inputs, block_rows=block_rows, tile_cols=tile_cols, scheduler=runner,
+                               min_tile_cells=MIN_TILE_CELLS)
     click.echo(f"potential: {summary['cells']} pavement cells x {len(summary['vehicles'])} vehicle classes x "
                f"{len(classes)} WFT classes x {len(scen)} scenarios; {time.perf_counter() - t0:.1f} s -> {output}",
                err=True)

@@ -48,7 +48,7 @@ def command(potential, rain_classes, primary, worst_cells, rank_worst_by, output
     with the class names, the fleet's alpha and beta, statistics per scenario and
     mechanism, and the worst cells.
     """
-    from hydrorisk_gis.ops.blocks import parse_scheduler
+    from hydrorisk_gis.ops.blocks import MIN_TILE_CELLS, parse_scheduler
     from hydrorisk_gis.ops.potential import read_potential_inputs
     from hydrorisk_gis.ops.risk import check_recorded_inputs, risk_raster
 
@@ -62,7 +62,8 @@ def command(potential, rain_classes, primary, worst_cells, rank_worst_by, output
                           wft=dict(wft) if wft else None)
     summary = risk_raster(output, json_path, potential=potential, rain_classes=rain_classes, inputs=inputs,
                           primary=primary, worst_cells=worst_cells, block_rows=block_rows, worst_json_path=worst_json,
-                          rank_worst_by=rank_worst_by, tile_cols=tile_cols, scheduler=runner)
+                          rank_worst_by=rank_worst_by, tile_cols=tile_cols, scheduler=runner,
+                          min_tile_cells=MIN_TILE_CELLS)
     p = summary["primary_scenario"]
     hr = summary["hydroplaning_risk"][p]
     click.echo(f"risk: {summary['cells']} pavement cells, H_R ({p}) mean {hr['mean']:.3g} (film {hr['mean_film']:.3g}, "

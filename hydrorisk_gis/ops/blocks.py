@@ -74,6 +74,28 @@ class Tile:
         return Window(self.c0, self.r0, self.nc, self.nr)
 
 
+#: Fewest cells per tile task: short row blocks of a wide grid are cut into wider tiles.
+MIN_TILE_CELLS = 1 << 17
+
+
+def tile_columns(tile_cols: int, block_rows: int, width: int, *, min_cells: int = MIN_TILE_CELLS) -> int:
+    """Columns per tile for row blocks of *block_rows* rows: *tile_cols*, widened to a
+    multiple of it holding at least *min_cells* cells (0 when that reaches *width*: one
+    tile per row block; 0 stays 0).
+
+    A row block's height is bounded by the grid's width (its buffer holds the whole
+    width), so a long straight corridor's box (64 000 columns at 16 km) gets blocks of
+    16 rows; cut into tiles of 512 columns those are 8 192 cells, too few for the
+    vectorised per-tile kernels to outweigh their per-call overhead (argument checks,
+    window reads, small numpy passes). Each cell's value does not depend on the tiles.
+    """
+    if tile_cols <= 0:
+        return 0
+    need = -(-int(min_cells) // max(1, int(block_rows)))
+    cols = -(-max(int(tile_cols), need) // int(tile_cols)) * int(tile_cols)
+    return 0 if cols >= width else cols
+
+
 def plan_tiles(height: int, width: int, *, block_rows: int, tile_cols: int = 0) -> list[list[Tile]]:
     """Row blocks of *block_rows* rows, each cut into tiles of at most *tile_cols* columns.
 

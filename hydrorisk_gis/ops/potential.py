@@ -568,7 +568,8 @@ DEFAULT_TILE_COLS = 512
 
 
 def potential_raster(out_path: str | Path, inputs: PotentialInputs, *, block_rows: int = 256,
-                     workers: int = 1, tile_cols: int = DEFAULT_TILE_COLS, scheduler=None) -> dict:
+                     workers: int = 1, tile_cols: int = DEFAULT_TILE_COLS, scheduler=None,
+                     min_tile_cells: int = 0) -> dict:
     """Write ``potential.tif``: H_P per scenario × vehicle × WFT class, min PM, grade, cross-slope.
 
     Bands (contract ``io.contracts.POTENTIAL``, :func:`potential_band_names`):
@@ -586,10 +587,13 @@ def potential_raster(out_path: str | Path, inputs: PotentialInputs, *, block_row
     width); tiles without a travel-lane cell (no finite ``speed_kmh``) are skipped.
     *scheduler* (:class:`hydrorisk_gis.ops.blocks.Scheduler`, default threads with
     *workers* threads) runs the tiles; the file is the same byte for byte whatever
-    the scheduler, *workers* and *tile_cols*.
+    the scheduler, *workers* and *tile_cols*. *min_tile_cells* widens the tiles of
+    short row blocks to at least that many cells (:func:`hydrorisk_gis.ops.blocks.tile_columns`;
+    the command passes :data:`~hydrorisk_gis.ops.blocks.MIN_TILE_CELLS`).
     """
     from hydrorisk_gis.kernels.operating import speed_quadrature
-    from hydrorisk_gis.ops.blocks import Scheduler, TileRunner, assemble, occupied, plan_tiles, run_row_blocks
+    from hydrorisk_gis.ops.blocks import (Scheduler, TileRunner, assemble, occupied, plan_tiles, run_row_blocks,
+                                          tile_columns)
 
     t0 = time.perf_counter()
     grid = check_inputs(inputs)
@@ -610,7 +614,8 @@ def potential_raster(out_path: str | Path, inputs: PotentialInputs, *, block_row
     n_fallback = 0
     # bound the output buffer to ~2**26 values (256 MiB of float32) however wide the grid is
     block_rows = rows_per_block(block_rows, len(names) * grid.width, 1 << 26)
-    blocks = plan_tiles(grid.height, grid.width, block_rows=block_rows, tile_cols=tile_cols)
+    blocks = plan_tiles(grid.height, grid.width, block_rows=block_rows,
+                        tile_cols=tile_columns(tile_cols, block_rows, grid.width, min_cells=min_tile_cells))
     keep = occupied(inputs.operating, "speed_kmh", [t for row in blocks for t in row])
     # absolute paths in the tasks: a worker of a remote scheduler need not share this process's folder
     # (the files must be on a file system it sees); the tag keeps the paths as given

@@ -203,7 +203,7 @@ def risk_raster(out_path: str | Path, json_path: str | Path, *, potential: str |
                 inputs: PotentialInputs | None = None, primary: str | None = None, worst_cells: int = 5,
                 block_rows: int = 256, worst_json_path: str | Path | None = None,
                 rank_worst_by: str = "film", workers: int = 1, tile_cols: int = DEFAULT_TILE_COLS,
-                scheduler=None) -> dict:
+                scheduler=None, min_tile_cells: int = 0) -> dict:
     """Write ``risk.tif`` (Eq. 14 per scenario, split into mechanisms) and ``risk.json``.
 
     Bands (:func:`risk_band_names`): ``hydroplaning_risk`` (total, primary scenario);
@@ -226,9 +226,12 @@ def risk_raster(out_path: str | Path, json_path: str | Path, *, potential: str |
     (:class:`hydrorisk_gis.ops.blocks.Scheduler`, default threads with *workers*
     threads); tiles without a potential are skipped. risk.tif is the same byte for
     byte, and risk.json's sums (exact, ``kernels.sums``) the same, whatever the
-    scheduler, *workers* and *tile_cols*.
+    scheduler, *workers* and *tile_cols*. *min_tile_cells* widens the tiles of short
+    row blocks (:func:`hydrorisk_gis.ops.blocks.tile_columns`; the command passes
+    :data:`~hydrorisk_gis.ops.blocks.MIN_TILE_CELLS`).
     """
-    from hydrorisk_gis.ops.blocks import Scheduler, TileRunner, assemble, occupied, plan_tiles, run_row_blocks
+    from hydrorisk_gis.ops.blocks import (Scheduler, TileRunner, assemble, occupied, plan_tiles, run_row_blocks,
+                                          tile_columns)
 
     t0 = time.perf_counter()
     if rank_worst_by not in RANK_WORST_BY:
@@ -277,7 +280,8 @@ def risk_raster(out_path: str | Path, json_path: str | Path, *, potential: str |
         extra_index=tuple(pnames.index(b) + 1 for b in (f"min_pm_g__{primary}", "grade", "cross_slope")),
         scenarios=tuple(scenarios), n_vehicles=n_v, p_vehicle=tuple(p_vehicle), i_primary=scenarios.index(primary),
         out_names=tuple(out_names), worst_cells=worst_cells, rank_worst_by=rank_worst_by)
-    blocks = plan_tiles(grid.height, grid.width, block_rows=block_rows, tile_cols=tile_cols)
+    blocks = plan_tiles(grid.height, grid.width, block_rows=block_rows,
+                        tile_cols=tile_columns(tile_cols, block_rows, grid.width, min_cells=min_tile_cells))
     keep = occupied(potential, spec.hp_index[0], [t for row in blocks for t in row])
     best: list[dict] = []  # the worst cells so far
     # exact sums: the means in risk.json do not follow the blocks, tiles or scheduler (kernels.sums)

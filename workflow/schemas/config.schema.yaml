@@ -1112,4 +1112,6 @@ properties:
         default: 512
         description: >-
           Columns per tile of the potential and risk stages (0 = the full width of the grid; the rows
-          per tile are risk.block_rows). Tiles without a travel-lane cell are skipped and written as nodata.
+          per tile are risk.block_rows), widened to a multiple holding at least 131072 cells where the row
+          blocks are short (a very wide grid, e.g. a long straight corridor). Tiles without a travel-lane cell are
+          skipped and written as nodata.
