@@ -45,7 +45,6 @@ import numpy as np
 import rasterio
 from rasterio.transform import Affine
 from rasterio.warp import Resampling, reproject
-from rasterio.windows import Window
 
 from hydrorisk_gis.errors import ConfigError, DataFileError, InvalidArgumentError
 from hydrorisk_gis.io.atomic import write_json
@@ -322,17 +321,21 @@ def pavement_tc_factor(routing_path, *, grid: GridSpec, mannings_n=0.015, mask_p
     with rasterio.open(routing_path) as src:
         mask_src = rasterio.open(mask_path) if mask_path is not None else None
         try:
-            for r0 in range(0, grid.height, block_rows):
-                nr = min(block_rows, grid.height - r0)
-                window = Window(0, r0, grid.width, nr)
+            # tiles, the pavement mask first: a tile off the pavement reads one uint8 window only
+            for tile in (t for row in plan_tiles(grid.height, grid.width, block_rows=block_rows, tile_cols=1024)
+                         for t in row):
+                window = tile.window
+                domain = np.ones((tile.nr, tile.nc), dtype=bool)
+                if mask_src is not None:
+                    m = mask_src.read(1, window=window, masked=True).astype(np.float64).filled(np.nan)
+                    domain &= np.isfinite(m) & (m != 0)
+                    if not domain.any():
+                        continue
                 length = src.read(names.index("flowpath_length_m") + 1, window=window, masked=True).astype(
                     np.float64).filled(np.nan)
                 slope = src.read(names.index("flowpath_mean_slope") + 1, window=window, masked=True).astype(
                     np.float64).filled(np.nan)
-                domain = np.isfinite(length) & np.isfinite(slope)
-                if mask_src is not None:
-                    m = mask_src.read(1, window=window, masked=True).astype(np.float64).filled(np.nan)
-                    domain &= np.isfinite(m) & (m != 0)
+                domain &= np.isfinite(length) & np.isfinite(slope)
                 if not domain.any():
                     continue
                 n = n_param.read(window, domain)
@@ -485,15 +488,17 @@ class RainTileSpec:
 FIT_VALUES = 1 << 22
 
 
-def footprint_window(like, tile) -> np.ndarray:
+def footprint_window(like, tile, *, src=None) -> np.ndarray:
     """Cells of *tile* where band 1 of the raster *like* has a value (not nodata, finite); bool (nr, nc).
 
-    ``like`` None: every cell. Read per tile, never whole.
+    ``like`` None: every cell. Read per tile, never whole (*src*: *like* already open).
     """
     if like is None:
         return np.ones((tile.nr, tile.nc), dtype=bool)
-    with rasterio.open(like) as src:
-        values = src.read(1, window=tile.window, masked=True)
+    if src is None:
+        with rasterio.open(like) as opened:
+            return footprint_window(like, tile, src=opened)
+    values = src.read(1, window=tile.window, masked=True)
     ok = ~np.ma.getmaskarray(values)
     if np.issubdtype(values.dtype, np.floating):
         ok &= np.isfinite(values.data)
@@ -764,7 +769,10 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
     # tiles, docs/reliability.md); a tile with no cell of the footprint is neither computed nor written
     blocks = rain_tiles(grid, layers=layers, block_rows=block_rows)
     flat = [t for row in blocks for t in row]
-    keep = [bool(footprint_window(like, t).any()) for t in flat] if like is not None else None
+    keep = None
+    if like is not None:
+        with rasterio.open(like) as src:
+            keep = [bool(footprint_window(like, t, src=src).any()) for t in flat]
     if keep is not None and not any(keep):
         raise DataFileError(f"the working-grid raster (--like) '{like}' has no cell with a value (band 1 is nodata "
                             "everywhere): rain classes are computed where it has one; give the surface of the road "
