@@ -34,7 +34,7 @@ is the footprint's cells F (:func:`footprint_cells`: the centrelines' length × 
 perimeter × ``grid.buffer_m``), when F is known and smaller than the grid. Measured
 with ``benchmarks/bench_road_tiles.py`` (17 Dec 2026): 390 / 423 MB (``surface``) and
 386 / 637 MB (``operating``) on 45° corridors of 1 / 4 km (0.8 / 3.2 M footprint cells,
-130 M grid cells at 4 km), and 285 MB (``rain_classes``) on the 1 km one, under the
+130 M grid cells at 4 km), and 227 / 226 MB (``rain_classes``), under the
 ``grid_bytes`` envelopes below applied to F.
 :data:`MARGIN` covers what the benchmarks did not vary (more vehicle classes, rain
 classes or scenarios than the demo's 4 × 6 × 2; other DEM and scan sizes).
@@ -83,9 +83,10 @@ RULE_MEMORY: dict[str, RuleMemory] = {
     # hybrid (and the empirical solvers, not measured) also grow with the grid
     "wft_hybrid": RuleMemory(250, 170, 220, "hybrid: 356 / 1032 MB; 1609, 2391 MB at 8.64, 17.2 M (14 Dec)"),
     # rain_classes computes the road footprint's cells only (the --like surface's valid cells), tile by tile:
-    # 285 MB at 0.80 M footprint cells of 8.46 M (1 km diagonal demo, 17 Dec 2026; 463 MB before, whole grid)
-    "rain_classes": RuleMemory(280, 60, 0, "297 / 347 MB; 468 MB at 8.64 M (14 Dec, row blocks); 285 MB at 0.80 M "
-                                           "footprint cells (17 Dec, footprint tiles)"),
+    # 227 / 226 MB at 0.80 / 3.24 M footprint cells of 8.46 / 133 M (1 / 4 km 45° roads, 17 Dec 2026; 463 MB at
+    # 1 km before, whole grid): flat, so 60 bytes per footprint cell is an upper envelope
+    "rain_classes": RuleMemory(280, 60, 0, "297 / 347 MB; 468 MB at 8.64 M (14 Dec, row blocks); 227 / 226 MB at "
+                                           "0.80 / 3.24 M footprint cells (17 Dec, footprint tiles)"),
     "potential": RuleMemory(500, 130, 0, "538 / 922 MB; 1189 MB at 8.64 M (14 Dec, row blocks)"),
     "risk": RuleMemory(350, 285, 0, "523 / 1549 MB; 1614 MB at 8.64 M (14 Dec, row blocks)"),
     # package reads the lanes' tiles only (ops.package.lane_tiles) and caps GDAL's cache at 256 MB: 269 MB
