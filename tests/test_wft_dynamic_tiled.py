@@ -141,6 +141,31 @@ def test_tiled_equals_untiled_bit_for_bit(tile_size, workers, k):
     assert abs(res.mass_balance_error) < 1e-12
 
 
+@pytest.mark.parametrize("tile_size, workers", [(8, 1), (12, 2), (16, 2)])
+def test_tiles_off_a_diagonal_road_are_not_stepped_and_change_nothing(tile_size, workers):
+    # a 45-degree road 3 m wide across an 80 x 80 grid, nothing else in the domain: most tiles hold no
+    # domain cell, several hold none but touch the road's ring (their edge faces are outfalls)
+    n = 80
+    rows, cols = np.indices((n, n), dtype=np.float64)
+    along = (rows + cols) * DX / math.sqrt(2.0)
+    across = (cols - rows) * DX / math.sqrt(2.0)
+    z = 10.0 - 0.02 * along - 0.02 * np.abs(across)
+    mask = np.abs(across) <= 1.5
+    kw = dict(dx_m=DX, rain_m_s=I_100, mannings_n=N_ASPHALT, mask=mask, duration_s=12.0)
+    ref = run_local_inertial(z, dt_update_steps=3, threads=1, **kw)
+    res = run_local_inertial_tiled(z, tile_size=tile_size, workers=workers, steps_per_exchange=3, **kw)
+    # brute force: the tiles whose window grown by one cell holds a domain cell
+    want = 0
+    for r0 in range(0, n, tile_size):
+        for c0 in range(0, n, tile_size):
+            want += bool(mask[max(0, r0 - 1):r0 + tile_size + 1, max(0, c0 - 1):c0 + tile_size + 1].any())
+    assert res.tiles_stepped == want < res.tiles
+    assert ref.outflow_volume_m3 > 0.1 * ref.rain_volume_m3  # water already leaves over the road's edges (12 s)
+    assert_bitwise(res, ref)
+    assert_scalars_close(res, ref)
+    assert abs(res.mass_balance_error) < 1e-12
+
+
 def test_tiled_equals_untiled_with_raster_n_rain_and_initial_water():
     z, mask = crowned_road(48, 72)
     rng = np.random.default_rng(3)

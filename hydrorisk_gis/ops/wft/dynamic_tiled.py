@@ -108,6 +108,10 @@ class TiledLocalInertialResult(sw.LocalInertialResult):
         Dask threads.
     exchanges : int
         Super-steps (blocks of ≤ K steps).
+    tiles_stepped : int
+        Tiles advanced at each exchange: those with a domain cell in the tile or in the
+        one-cell ring around it (the others own only faces between dry cells outside
+        the domain, whose state stays zero: they are not stepped).
     """
 
     tile_size: int = 0
@@ -116,6 +120,7 @@ class TiledLocalInertialResult(sw.LocalInertialResult):
     tiles: int = 0
     workers: int = 1
     exchanges: int = 0
+    tiles_stepped: int = 0
 
 
 # --------------------------------------------------------------------------- sources
@@ -204,7 +209,7 @@ def _check_tile_field(name, values, active, tile, *, low, low_open, hint):
         return
     v = np.asarray(values, dtype=np.float64)
     if v.ndim == 0:
-        inside = v.reshape(1) if active.any() else v.reshape(0)
+        inside = v.reshape(1) if active.any() else v.reshape(1)[:0]  # a tile without a domain cell checks nothing
         bad = ~np.isfinite(inside) | ((inside <= low) if low_open else (inside < low))
         if bad.any():
             op = ">" if low_open else ">="
@@ -582,11 +587,20 @@ def _run_tiled(source, *, dx_m, tile_size, workers, steps, halo, duration_s, the
                 "rain_m_s is zero everywhere, so there is no steady state to run to; give duration_s")
         stepper = _TileStepper(state, shape=source.shape, tile_size=grid.tile_size, halo=halo, dx=dx, theta=theta,
                                n_scalar=n_scalar, rain_scalar=rain_scalar)
+        # a tile with no domain cell in it or in the ring of cells around it (off the road
+        # footprint) owns only faces between two cells outside the domain: its depths and
+        # discharges stay zero (the state files start at zero), it has no outfall face and
+        # its speeds are zero, so it is not stepped (the same bits as stepping it)
+        active_arr = state.static["active"]
+        touched = map_tiles(lambda t: bool(active_arr.read(t.r0 - 1, t.r1 + 1, t.c0 - 1, t.c1 + 1,
+                                                           outside=False).any()), tiles, workers=workers)
+        stepped = [t for t, on in zip(tiles, touched) if on]
         ledger = sw.RunLedger(inputs.rain_rate_m3_s, steady_tol=steady_tol, to_steady=duration_s is None)
-        log.info("dynamic (tiled): %d cells, %d tiles of %d, halo %d, %d steps per exchange, %d workers",
-                 inputs.cells, grid.n_tiles, grid.tile_size, halo, steps, workers)
+        log.info("dynamic (tiled): %d cells, %d tiles of %d (%d off the domain, not stepped), halo %d, %d steps per "
+                 "exchange, %d workers", inputs.cells, grid.n_tiles, grid.tile_size, grid.n_tiles - len(stepped), halo,
+                 steps, workers)
         loop_start = time.perf_counter()
-        current, exchanges = _super_steps(stepper, tiles, ledger,
+        current, exchanges = _super_steps(stepper, stepped, ledger,
                                           t_end=duration_s if duration_s is not None else max_simulated_s,
                                           steps=steps, cfl=cfl, dx=dx, initial_depth_max_m=inputs.initial_depth_max_m,
                                           workers=workers, progress=progress)
@@ -599,7 +613,8 @@ def _run_tiled(source, *, dx_m, tile_size, workers, steps, halo, duration_s, the
                         storage_m3=storage, initial_storage_m3=inputs.initial_storage_m3, cells=inputs.cells,
                         wall_s=time.perf_counter() - wall_start, stepping_wall_s=stepping_wall,
                         result_type=TiledLocalInertialResult, tile_size=grid.tile_size, halo=halo,
-                        steps_per_exchange=steps, tiles=grid.n_tiles, workers=workers, exchanges=exchanges)
+                        steps_per_exchange=steps, tiles=grid.n_tiles, workers=workers, exchanges=exchanges,
+                        tiles_stepped=len(stepped))
     log.info("dynamic (tiled): %d cells, %d tiles, %d steps in %d exchanges, %.1f s simulated, outflow/rain %.4f, "
              "mass error %.2e, %.1f s wall", inputs.cells, grid.n_tiles, res.steps, exchanges, res.simulated_s,
              ledger.outflow_over_rain, res.mass_balance_error, res.wall_s)
