@@ -280,3 +280,18 @@ def test_surface_footprint_from_pavement_polygons_and_the_cli(diagonal_site, tmp
     assert inside.sum() * 0.0625 == pytest.approx(LENGTH_M * np.sqrt(2) * 12.0 + 32.0 + np.pi * 4.0, rel=0.02)
     assert main(["surface", "--dem", str(dem), "--grid-crs", "EPSG:26917", "--extent-from", str(polys),
                  "--footprint", "roads", "-o", str(tmp_path / "bad")]) == 2
+
+
+def test_gdal_cache_is_set_in_mebibytes():
+    # rasterio passes an integer GDAL_CACHEMAX to GDALSetCacheMax64, i.e. bytes: Env(GDAL_CACHEMAX=64) is
+    # 64 bytes, which is what the stages had asked for before io.rasters.gdal_cache
+    from rasterio.env import get_gdal_config
+
+    from hydrorisk_gis.io.rasters import gdal_cache
+
+    with rasterio.Env(GDAL_CACHEMAX=64):
+        assert get_gdal_config("GDAL_CACHEMAX") == 64
+    with gdal_cache(64):
+        assert get_gdal_config("GDAL_CACHEMAX") == 64 * 2 ** 20
+    with gdal_cache(0.5):
+        assert get_gdal_config("GDAL_CACHEMAX") == 2 ** 19

@@ -55,6 +55,16 @@ def gtiff_profile(grid: "GridSpec", count: int, *, dtype: str = "float32", nodat
                 crs=grid.crs, transform=grid.transform, nodata=nodata)
 
 
+def gdal_cache(mb: float):
+    """A :class:`rasterio.Env` with GDAL's block cache at *mb* MiB.
+
+    rasterio hands an integer ``GDAL_CACHEMAX`` to ``GDALSetCacheMax64``, which takes
+    bytes: ``rasterio.Env(GDAL_CACHEMAX=64)`` is a 64-byte cache (every block decoded
+    again at each read, flushed at each write), not 64 MB.
+    """
+    return rasterio.Env(GDAL_CACHEMAX=int(mb * 2 ** 20))
+
+
 @dataclass(frozen=True)
 class GridSpec:
     """Georeferencing of a raster grid.

@@ -16,13 +16,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rasterio
 
 from hydrorisk_gis.errors import ConfigError, DataFileError, InvalidArgumentError
 from hydrorisk_gis.io.atomic import atomic_output, ensure_writable_dir, output_set, write_json
 from hydrorisk_gis.io.network import (load_attribute_map, load_network_options, parse_map_options, read_network,
                                       read_pavement_polygons, resolve_network_options)
-from hydrorisk_gis.io.rasters import TileWriter, open_raster, read_grid_spec, require_projected_metres
+from hydrorisk_gis.io.rasters import TileWriter, gdal_cache, open_raster, read_grid_spec, require_projected_metres
 from hydrorisk_gis.ops.centrelines import roads_from_polygons
 from hydrorisk_gis.ops.operating import OPERATING_BANDS, CellSet, candidate_cells, operating_conditions
 
@@ -184,7 +183,7 @@ def _valid_at(surface, grid):
         starts = np.flatnonzero(np.r_[True, block[1:] != block[:-1]])
         from rasterio.windows import Window
 
-        with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB), open_raster(surface, what="surface raster (--surface)") as src:
+        with gdal_cache(GDAL_CACHE_MB), open_raster(surface, what="surface raster (--surface)") as src:
             for a, b in zip(starts, np.r_[starts[1:], block.size]):
                 pick = idx[a:b]
                 r0, c0 = (row[pick[0]] // TILE_CELLS) * TILE_CELLS, (col[pick[0]] // TILE_CELLS) * TILE_CELLS
@@ -215,7 +214,7 @@ def _write_tiles(outdir, result, grid, surface, tags) -> list:
     mask_tags = {**tags, "values": "1 = pavement (lanes and paved shoulders)"}
     paths = [Path(outdir) / "pavement_mask.tif", Path(outdir) / "operating.tif"]
     # a small block cache: each surface block is read once (GDAL's default, 5 % of RAM, would keep them all)
-    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB), open_raster(surface, what="surface raster (--surface)") as src, \
+    with gdal_cache(GDAL_CACHE_MB), open_raster(surface, what="surface raster (--surface)") as src, \
             TileWriter(paths[0], [None], grid, dtype="uint8", nodata=255, tags=mask_tags) as w_mask, \
             TileWriter(paths[1], list(OPERATING_BANDS), grid, dtype="float32", nodata=float("nan"),
                        tags=tags) as w_op:

@@ -628,11 +628,11 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
         Summary: counts, paths, the threshold used and the largest value of the chosen
         part, the milepost reference, and timing.
     """
-    import rasterio
+    from hydrorisk_gis.io.rasters import gdal_cache
 
     # GDAL's block cache (default 5 % of the RAM) would keep every decoded block read or written: each
     # block is used once here (risk.tif's pixel-interleaved blocks hold all its bands: 14 per tile read)
-    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+    with gdal_cache(GDAL_CACHE_MB):
         return _build_package(work, output=output, rasters_dir=rasters_dir, tables_dir=tables_dir,
                               config_path=config_path, hotspot_threshold=hotspot_threshold, hotspot_on=hotspot_on,
                               hotspot_min_area_m2=hotspot_min_area_m2, hotspot_quantile=hotspot_quantile,

@@ -49,7 +49,7 @@ from rasterio.warp import Resampling, reproject
 from hydrorisk_gis.errors import ConfigError, DataFileError, InvalidArgumentError
 from hydrorisk_gis.io.atomic import write_json
 from hydrorisk_gis.io.noaa import FrequencyGrid
-from hydrorisk_gis.io.rasters import GridSpec, TileWriter, open_raster, read_grid_spec, require_same_grid
+from hydrorisk_gis.io.rasters import GridSpec, TileWriter, gdal_cache, open_raster, read_grid_spec, require_same_grid
 from hydrorisk_gis.kernels.rain_climate import (HEC22_KINEMATIC_SI, HOURS_PER_YEAR, RainClass, RainClimate,  # noqa: F401
                                                 exceedance_rates, fit_rain_climate, kinematic_tc_min, nearest_duration,
                                                 parse_class, validate_classes)
@@ -779,7 +779,7 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
                             "(work/surface.tif) or a raster valid on the cells to evaluate")
     cache_mb = write_cache_mb([t for t, k in zip(flat, keep or [True] * len(flat)) if k], bands=len(band_names))
     # rasterio hands an integer GDAL_CACHEMAX to GDALSetCacheMax64: bytes, not MB (and restores it on exit)
-    with rasterio.Env(GDAL_CACHEMAX=cache_mb * 2 ** 20), \
+    with gdal_cache(cache_mb), \
             TileWriter(out_path, band_names, grid, dtype="float32", nodata=float("nan"), units="probability") as writer:
         with TileRunner(scheduler or Scheduler()) as runner:
             for tiles, results in run_row_blocks(partial(rain_tile, spec), blocks, runner=runner,

@@ -101,11 +101,11 @@ def build_report(work: str | os.PathLike, *, gpkg: str | os.PathLike, outdir: st
         ``parts_mean``, ``parameters`` (:class:`~hydrorisk_gis.report.params.RunParameters`)
         and ``data`` (per figure, the data drawn).
     """
-    import rasterio
+    from hydrorisk_gis.io.rasters import gdal_cache
 
     # GDAL's block cache (default 5 % of the RAM) would keep every decoded block of the stage
     # rasters: about 1.2 GB of potential.tif at 4.3 M cells; the report reads each block once
-    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+    with gdal_cache(GDAL_CACHE_MB):
         return _build_report(work, gpkg=gpkg, outdir=outdir, worst_cells=worst_cells, map_max_cells=map_max_cells,
                              map_max_segments=map_max_segments, region=region, html_map=html_map)
 

@@ -99,7 +99,7 @@ def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str,
     import json
 
     import rasterio
-    from hydrorisk_gis.io.rasters import open_raster
+    from hydrorisk_gis.io.rasters import gdal_cache, open_raster
     from hydrorisk_gis.ops.aggregate import wft_class_split
 
     for path, what in ((potential, "potential.tif"), (rain_classes, "rain_classes.tif")):
@@ -134,7 +134,7 @@ def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str,
     n_cells = 0
     n_read = len(hp_bands) + len(mech_bands) + len(classes)
     with rasterio.open(potential) as psrc, rasterio.open(rain_classes) as rsrc, \
-            rasterio.Env(GDAL_CACHEMAX=_cache_mb(psrc, rsrc, n_read, block_values)):
+            gdal_cache(_cache_mb(psrc, rsrc, n_read, block_values)):
         present_mech = [b for b in mech_bands if b in pnames]
         for win in block_windows(psrc, n_read, block_values):
             if tiles is not None:

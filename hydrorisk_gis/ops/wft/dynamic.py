@@ -20,10 +20,9 @@ import logging
 import threading
 
 import numpy as np
-import rasterio
 
 from hydrorisk_gis.errors import InvalidArgumentError
-from hydrorisk_gis.io.rasters import write_raster
+from hydrorisk_gis.io.rasters import gdal_cache, write_raster
 from hydrorisk_gis.io.windows import WindowWriter
 from hydrorisk_gis.kernels.shallow_water import LocalInertialResult, run_local_inertial
 from hydrorisk_gis.ops.tiling import Tile
@@ -84,7 +83,7 @@ def _solve_tiled(job: WftJob) -> dict:
              else "to steady state", options.tile_size)
     with contextlib.ExitStack() as stack:
         stack.callback(routing.close)
-        stack.enter_context(rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB))
+        stack.enter_context(gdal_cache(GDAL_CACHE_MB))
         writer = stack.enter_context(WindowWriter(job.out_path, surface.grid, job.band_names, nodata=job.nodata,
                                                   tile_size=options.tile_size, units=BAND_UNITS, tags=tags))
         depth_writer = None

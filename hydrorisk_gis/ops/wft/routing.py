@@ -27,11 +27,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import rasterio
 
 from hydrorisk_gis.errors import DataFileError, InvalidArgumentError
 from hydrorisk_gis.io.contracts import ROUTING
-from hydrorisk_gis.io.rasters import GridSpec, open_raster, require_same_grid
+from hydrorisk_gis.io.rasters import GridSpec, gdal_cache, open_raster, require_same_grid
 from hydrorisk_gis.io.windows import WindowWriter, read_window_bands
 from hydrorisk_gis.kernels import dinf, fill, sheetflow
 from hydrorisk_gis.kernels.sums import ExactSum
@@ -183,7 +182,7 @@ def compute_routing(surface: SurfaceInput, *, tile_size: int = DEFAULT_TILE_SIZE
     shape = surface.grid.shape
     scratch = Scratch(shape, directory=scratch_dir)
     try:
-        with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+        with gdal_cache(GDAL_CACHE_MB):
             routing = _route(surface, grid, dx, scratch, workers=workers, min_slope=min_slope)
     except BaseException:
         scratch.close()
@@ -383,7 +382,7 @@ def write_routing(routing: Routing, path, *, workers: int = 1, nodata: float = -
     grid = TileGrid(routing.grid.height, routing.grid.width, routing.tile_size)
     units = {"filled_z_m": "m", "ponded_depth_m": "m", "sca_m": "m", "slope": "m/m", "flow_dir_rad": "rad",
              "flowpath_length_m": "m", "flowpath_mean_slope": "m/m", "min_slope_flag": "1"}
-    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+    with gdal_cache(GDAL_CACHE_MB):
         with WindowWriter(path, routing.grid, ROUTING_BANDS, nodata=nodata, tile_size=routing.tile_size,
                           units=units, tags=routing.tags()) as writer:
             map_tiles(lambda t: writer.write(t.window, routing.read(t)), grid.tiles(), workers=workers)

@@ -14,8 +14,8 @@ from __future__ import annotations
 import threading
 
 import numpy as np
-import rasterio
 
+from hydrorisk_gis.io.rasters import gdal_cache
 from hydrorisk_gis.io.windows import WindowWriter
 from hydrorisk_gis.kernels import sheetflow
 from hydrorisk_gis.kernels.empirical import empirical_wft
@@ -138,7 +138,7 @@ def _steady_pass(job: WftJob, routing: Routing, *, min_slope: float) -> dict:
 
     tags = {"solver": options.solver, "intensity_mm_h": repr(options.intensity_mm_h), "min_slope": repr(min_slope)}
     windows = work_windows(grid, options.workers)
-    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+    with gdal_cache(GDAL_CACHE_MB):
         with WindowWriter(job.out_path, surface.grid, job.band_names, nodata=job.nodata, tile_size=options.tile_size,
                           units=BAND_UNITS, tags=tags) as writer:
             if job.depth_out is not None:
