@@ -89,12 +89,12 @@ RULE_MEMORY: dict[str, RuleMemory] = {
                                            "0.80 / 3.24 M footprint cells (17 Dec, footprint tiles)"),
     "potential": RuleMemory(500, 130, 0, "538 / 922 MB; 1189 MB at 8.64 M (14 Dec, row blocks)"),
     "risk": RuleMemory(350, 285, 0, "523 / 1549 MB; 1614 MB at 8.64 M (14 Dec, row blocks)"),
-    # package reads the lanes' tiles only (ops.package.lane_tiles) and caps GDAL's cache at 256 MB: 269 MB
+    # package reads the lanes' tiles only (ops.package.lane_tiles) and caps GDAL's cache (64 MiB): 269 MB
     # on the 1 km diagonal demo (8.46 M box cells; 1623 MB before, whole grids), 17 Dec 2026
     "package": RuleMemory(450, 185, 0, "331 / 1009 MB; 1314, 2831 MB at 8.64, 17.2 M (14 Dec, whole grids); 269 MB "
-                                       "on the 8.46 M-cell 1 km diagonal (17 Dec, lanes' tiles, 256 MB GDAL cache)"),
+                                       "on the 8.46 M-cell 1 km diagonal (17 Dec, lanes' tiles)"),
     "figures": RuleMemory(350, 20, 0, "359 / 409 MB (time -v; 346 MB Snakemake benchmark on the demo), 17 Dec after "
-                                      "hydrorisk_gis/report: pooled maps, block-wise H_R split, 256 MB GDAL cache"),
+                                      "hydrorisk_gis/report: pooled maps, block-wise H_R split, 64 MiB GDAL cache"),
     # split runs (split:): the plan and a part's network read the network's lines only; the
     # merge holds the region's grid only for the GeoPackage's raster tables (as the package)
     "split": RuleMemory(300, 0, 0, "reads the network's lines only"),

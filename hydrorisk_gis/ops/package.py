@@ -182,8 +182,9 @@ def network_reference(work: str | os.PathLike) -> dict:
     return {"column": str(column), "units": units}
 
 
-#: GDAL block cache of the package stage (MB), as the report's (hydrorisk_gis.report.build.GDAL_CACHE_MB).
-GDAL_CACHE_MB = 256
+#: GDAL block cache of the package stage (MiB): the blocks of the tile being read (risk.tif's
+#: pixel-interleaved 256 x 256 blocks hold all 14 bands, 3.7 MB each).
+GDAL_CACHE_MB = 64
 
 #: Tile edge (cells) of the reads over the road's footprint: the block of the stage GeoTIFFs and of the COGs.
 FOOTPRINT_TILE = 256

@@ -40,8 +40,9 @@ MAP_FILE = "map.html"
 #: Defaults of ``report.map_max_cells`` and ``report.map_max_segments`` (workflow/schemas/config.schema.yaml).
 DEFAULT_MAP_MAX_CELLS = 1_048_576
 DEFAULT_MAP_MAX_SEGMENTS = 20_000
-#: GDAL block cache while the report reads (MB): enough for a row block of every band read at once.
-GDAL_CACHE_MB = 256
+#: GDAL block cache while the report reads (MiB): the blocks of the window being read (the split reads
+#: its bands in one call per window; a larger cache kept blocks that are not read again).
+GDAL_CACHE_MB = 64
 
 
 def heaviest_class(rain_classes: list[dict]) -> dict:

@@ -43,7 +43,7 @@ def block_windows(src, n_bands: int, block_values: int = _BLOCK_VALUES):
 
 
 def _cache_mb(driver, other, n_bands: int, block_values: int) -> int:
-    """GDAL cache (MB, at least 256) for :func:`block_windows` over *driver* while *other* is read on the same windows.
+    """GDAL cache (MiB, at least 64) for :func:`block_windows` over *driver* while *other* is read on the same windows.
 
     It holds the blocks of *driver* one window touches (a strip of all its bands, or the
     tiles of the window) and one block row of *other*, whose blocks several windows share.
@@ -57,7 +57,7 @@ def _cache_mb(driver, other, n_bands: int, block_values: int) -> int:
         need = bh * driver.width * driver.count * size
     obh, _ = other.block_shapes[0]
     need += obh * other.width * other.count * np.dtype(other.dtypes[0]).itemsize
-    return max(256, int(math.ceil(1.25 * need / 2 ** 20)))
+    return max(64, int(math.ceil(1.25 * need / 2 ** 20)))
 
 
 def _narrowed(win, tiles):
