@@ -37,11 +37,12 @@ CRS = "EPSG:26917"
 def build_site(folder: Path, length_m: float, angle_deg: float, points_per_m2: float, seed: int = 1):
     """Network GeoPackage, DEM GeoTIFF and LAZ scan of one corridor in *folder*."""
     import geopandas as gpd
-    import laspy
     import pyproj
     import rasterio
     from rasterio.transform import Affine
     from shapely.geometry import LineString
+
+    from hydrorisk_gis.demo.scan import write_points
 
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -73,15 +74,8 @@ def build_site(folder: Path, length_m: float, angle_deg: float, points_per_m2: f
     across = rng.uniform(-5.0, 5.0, npts)
     px, py = E0 + along * ux - across * uy, N0 + along * uy + across * ux
     pz = 10.0 + 0.01 * (px - E0) + 0.004 * (py - N0) - 0.02 * np.abs(across) / 5 + rng.normal(0, 0.002, npts)
-    header = laspy.LasHeader(point_format=6, version="1.4")
-    header.scales = [0.001, 0.001, 0.001]
-    header.offsets = [E0, N0, 0.0]
-    header.add_crs(pyproj.CRS.from_epsg(26917))
-    las = laspy.LasData(header)
-    las.x, las.y, las.z = px, py, pz
-    las.classification = np.full(npts, 11, np.uint8)
-    scan = folder / "scan.laz"
-    las.write(scan)
+    scan = write_points(folder / "scan.laz", px, py, pz, origin_xy=(E0, N0), crs=pyproj.CRS.from_epsg(26917),
+                        scale_m=0.001)
     return net, dem, scan
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 
-import laspy
 import numpy as np
 import pyproj
 import pytest
@@ -18,6 +17,7 @@ import rasterio
 from rasterio.transform import Affine
 
 from conftest import write_geotiff
+from hydrorisk_gis.demo.scan import write_points
 from hydrorisk_gis.io.grid import Footprint, working_grid
 from hydrorisk_gis.io.rasters import TileWriter
 
@@ -50,15 +50,7 @@ def diagonal_site(tmp_path):
     x = E0 + along / np.sqrt(2) - across / np.sqrt(2)
     y = N0 + along / np.sqrt(2) + across / np.sqrt(2)
     z = plane_m(x, y) - 0.004 * np.exp(-((np.abs(across) - 0.9) / 0.3) ** 2) + rng.normal(0, 0.001, x.size)
-    header = laspy.LasHeader(point_format=6, version="1.4")
-    header.scales = [0.0005, 0.0005, 0.0005]
-    header.offsets = [E0, N0, 0.0]
-    header.add_crs(pyproj.CRS.from_epsg(26917))
-    las = laspy.LasData(header)
-    las.x, las.y, las.z = x, y, z
-    las.classification = np.full(x.size, 11, np.uint8)
-    scan = tmp_path / "scan.laz"
-    las.write(scan)
+    scan = write_points(tmp_path / "scan.laz", x, y, z, origin_xy=(E0, N0), crs=pyproj.CRS.from_epsg(26917))
     net = tmp_path / "centerlines.gpkg"
     gpd.GeoDataFrame({"ROADWAY_ID": ["10070000"], "SPEED_MPH": [45], "LANES": [2], "LANE_WIDTH_FT": [10.0],
                       "SHLD_WIDTH_FT": [3.0], "ONEWAY": ["N"], "AADT": [9000], "SURF_TYPE": ["DGAC"]},

@@ -6,13 +6,13 @@ from __future__ import annotations
 import json
 import logging
 
-import laspy
 import numpy as np
 import pyproj
 import pytest
 import rasterio
 from rasterio.transform import Affine
 
+from hydrorisk_gis.demo.scan import write_points
 from hydrorisk_gis.cli import main
 from hydrorisk_gis.ops.surface import blend_weights, fuse, measure_offset
 
@@ -84,16 +84,8 @@ def write_site(tmp_path, *, scan_crs_in_header=True):
     e = E0 + rng.uniform(5, 35, n)
     nn = N0 + rng.uniform(6, 14, n)
     z = plane_m(e, nn) + rut_m(nn) + rng.normal(0, 0.002, n)
-    header = laspy.LasHeader(point_format=6, version="1.4")
-    header.scales = [0.0005, 0.0005, 0.0005]
-    header.offsets = [E0, N0, 0.0]
-    if scan_crs_in_header:
-        header.add_crs(pyproj.CRS.from_epsg(26917))
-    las = laspy.LasData(header)
-    las.x, las.y, las.z = e, nn, z
-    las.classification = np.full(n, 11, np.uint8)
-    scan = tmp_path / "scan.laz"
-    las.write(scan)
+    scan = write_points(tmp_path / "scan.laz", e, nn, z, origin_xy=(E0, N0),
+                        crs=pyproj.CRS.from_epsg(26917) if scan_crs_in_header else None)
     import geopandas as gpd
     from shapely.geometry import LineString
 

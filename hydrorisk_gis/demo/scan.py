@@ -131,6 +131,39 @@ def _chunk_points(surface: SiteSurface, header: laspy.LasHeader, s_lines: np.nda
     return pts
 
 
+def write_points(path, x_m, y_m, z_m, *, origin_xy: tuple[float, float], crs: pyproj.CRS | None = None,
+                 scale_m: float = 0.0005, classification: int = 11) -> Path:
+    """Write points as a LAS 1.4 / LAZ file (point format 6), for synthetic test and benchmark scans.
+
+    Parameters
+    ----------
+    path : path-like
+        ``.las`` or ``.laz`` (LAZ through lazrs).
+    x_m, y_m, z_m : array_like
+        Coordinates (m, in *crs*).
+    origin_xy : (float, float)
+        Header offsets of x and y (m); z's offset is 0.
+    crs : pyproj.CRS, optional
+        Stored as a WKT VLR; None writes a file without a CRS (as mobile-mapping exports may be).
+    scale_m : float
+        Coordinate resolution of the file (m).
+    classification : int
+        ASPRS class of every point (11 = road surface).
+    """
+    x_m, y_m, z_m = (np.asarray(v, dtype=np.float64) for v in (x_m, y_m, z_m))
+    header = laspy.LasHeader(point_format=6, version="1.4")
+    header.scales = [scale_m, scale_m, scale_m]
+    header.offsets = [float(origin_xy[0]), float(origin_xy[1]), 0.0]
+    if crs is not None:
+        header.add_crs(crs)
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = x_m, y_m, z_m
+    las.classification = np.full(x_m.size, classification, np.uint8)
+    path = Path(path)
+    las.write(path)
+    return path
+
+
 def write_scan(path: Path, surface: SiteSurface, *, seed: int, crs: pyproj.CRS) -> int:
     """Write the simulated scan to *path* (LAZ) atomically; returns the number of points."""
     a = surface.alignment
