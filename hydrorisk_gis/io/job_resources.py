@@ -71,7 +71,12 @@ RULE_MEMORY: dict[str, RuleMemory] = {
     # peak RSS (MB) at 0.66 / 4.34 M grid cells: the demo at 600 / 2400 m after issue 8
     # (17 Dec 2026); "14 Dec" figures at 8.64 / 17.2 M cells from benchmarks/README.md.
     "demo_data": RuleMemory(300, 4, 0, "294 / 310 MB; 320, 348 MB at 8.64, 17.2 M (14 Dec)"),
-    "surface": RuleMemory(340, 165, 0, "441 / 979 MB; 1745, 2423 MB at 8.64, 17.2 M (14 Dec)"),
+    # 17 Dec evening, straight layout 1 / 4 / 16 km (0.33 / 1.30 / 5.19 M cells): surface 524 / 1030 / 2066 MB
+    # (the scan's points are held whole: 3 262 a metre on the demo), potential 500 / 930 / 1554, figures
+    # 391 / 624 / 1680 (the H_R split's GDAL cache holds a strip of potential.tif's 44 bands: 180 MB at 64 000
+    # columns), risk 428 / 728 / 1875
+    "surface": RuleMemory(450, 300, 0, "441 / 979 MB; 1745, 2423 MB at 8.64, 17.2 M (14 Dec); 524 / 1030 / 2066 MB "
+                                       "at 0.33 / 1.30 / 5.19 M (17 Dec, straight 1 / 4 / 16 km)"),
     "surface_codes": RuleMemory(50, 0, 0, "printf of a small JSON"),
     "operating": RuleMemory(250, 200, 0, "379 / 1105 MB; 1721, 2871 MB at 8.64, 17.2 M (14 Dec)"),
     "fleet": RuleMemory(100, 0, 0, "34 / 9 MB"),
@@ -87,14 +92,16 @@ RULE_MEMORY: dict[str, RuleMemory] = {
     # 1 km before, whole grid): flat, so 60 bytes per footprint cell is an upper envelope
     "rain_classes": RuleMemory(280, 60, 0, "297 / 347 MB; 468 MB at 8.64 M (14 Dec, row blocks); 227 / 226 MB at "
                                            "0.80 / 3.24 M footprint cells (17 Dec, footprint tiles)"),
-    "potential": RuleMemory(500, 130, 0, "538 / 922 MB; 1189 MB at 8.64 M (14 Dec, row blocks)"),
+    "potential": RuleMemory(500, 200, 0, "538 / 922 MB; 1189 MB at 8.64 M (14 Dec, row blocks); 500 / 930 / 1554 MB "
+                                         "at 0.33 / 1.30 / 5.19 M (17 Dec, straight 1 / 4 / 16 km)"),
     "risk": RuleMemory(350, 285, 0, "523 / 1549 MB; 1614 MB at 8.64 M (14 Dec, row blocks)"),
     # package reads the lanes' tiles only (ops.package.lane_tiles) and caps GDAL's cache (64 MiB): 269 MB
     # on the 1 km diagonal demo (8.46 M box cells; 1623 MB before, whole grids), 17 Dec 2026
     "package": RuleMemory(450, 185, 0, "331 / 1009 MB; 1314, 2831 MB at 8.64, 17.2 M (14 Dec, whole grids); 269 MB "
                                        "on the 8.46 M-cell 1 km diagonal (17 Dec, lanes' tiles)"),
-    "figures": RuleMemory(350, 20, 0, "359 / 409 MB (time -v; 346 MB Snakemake benchmark on the demo), 17 Dec after "
-                                      "hydrorisk_gis/report: pooled maps, block-wise H_R split, 64 MiB GDAL cache"),
+    "figures": RuleMemory(350, 275, 0, "359 / 409 MB (time -v; 346 MB Snakemake benchmark on the demo), 17 Dec after "
+                                       "hydrorisk_gis/report: pooled maps, block-wise H_R split; 391 / 624 / 1680 MB at "
+                                       "0.33 / 1.30 / 5.19 M (17 Dec, straight 1 / 4 / 16 km, GDAL caches in MiB)"),
     # split runs (split:): the plan and a part's network read the network's lines only; the
     # merge holds the region's grid only for the GeoPackage's raster tables (as the package)
     "split": RuleMemory(300, 0, 0, "reads the network's lines only"),
