@@ -329,8 +329,12 @@ class WindowedBands:
     def __enter__(self):
         import rasterio
 
-        for path in {p for p, _ in self.bands.values()}:
-            self._open[path] = rasterio.open(path)
+        try:
+            for path in {p for p, _ in self.bands.values()}:
+                self._open[path] = rasterio.open(path)
+        except BaseException:
+            self.__exit__(None, None, None)  # close what opened: __exit__ does not run when __enter__ raises
+            raise
         return self
 
     def __exit__(self, *exc):

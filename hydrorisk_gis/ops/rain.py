@@ -511,7 +511,8 @@ def rain_tiles(grid: GridSpec, *, layers: int, block_rows: int = 512) -> list[li
     On the cell-size lattice (:func:`lattice_corner`) a tile is one resampling block of
     :data:`RESAMPLE_BLOCK_CELLS`² cells fixed on the lattice (cut by the grid's edges,
     and into at most *block_rows* rows), so each source is warped once per tile and a
-    cell's values do not depend on the tiles. Off the lattice a tile is a full-width row
+    cell's values do not depend on the tiles (with a wet-hours raster, up to the last bits of
+    the fit: :func:`_fit_cells`). Off the lattice a tile is a full-width row
     block of at most :data:`FIT_VALUES` / *layers* cells, as before (its warp follows the
     block).
     """
@@ -569,8 +570,11 @@ def _fit_cells(spec: RainTileSpec, table, wet, rain, *, tile, footprint, table_t
     """Fit the climate of the footprint's cells, :attr:`RainTileSpec.fit_cells` at a time.
 
     Returns the class detail of :func:`class_climate` and the climate arrays the summary
-    needs, each 1-D over the cells. A cell's values are its own (the fit is per cell), so
-    they do not depend on which other cells share a chunk. A bad input is named at its
+    needs, each 1-D over the cells. With one wet-hours value for every cell a cell's values
+    are its own and do not depend on which other cells share a chunk; with a wet-hours
+    raster the fit's first guess spans the cells of the chunk, so a cell's shape c may
+    move in its last bits with the chunking (about 1e-12 relative; docs/reliability.md).
+    A bad input is named at its
     working-grid row and column: the fit is redone on the tile (cells off the footprint
     left out) to raise the error there.
     """
