@@ -247,10 +247,10 @@ class TileWriter:
 
     The file has the profile of :func:`write_raster` (:func:`gtiff_profile`) plus
     Bands are interleaved by band (``INTERLEAVE=BAND``): with GDAL's default pixel
-    interleaving one block holds every band, and under a small block cache (other stages'
-    ``GDAL_CACHEMAX``, which stays set for the process) a block flushed between writes came
-    back with 0 instead of nodata in cells off the footprint (tests/test_road_tiles.py
-    fails that way with ``GDAL_CACHEMAX=1`` and pixel interleaving).
+    interleaving one block holds every band, and under a tiny block cache (the stages' caches
+    were 64 bytes until :func:`gdal_cache`) a block flushed between writes came back with 0
+    instead of nodata in cells off the footprint (tests/test_road_tiles.py fails that way
+    with ``GDAL_CACHEMAX=1`` and pixel interleaving).
 
     GDAL's ``SPARSE_OK=TRUE``: a block never written (a tile off the road footprint,
     :class:`hydrorisk_gis.io.grid.Footprint`) takes no disk and reads as *nodata*, and

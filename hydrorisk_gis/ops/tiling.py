@@ -467,13 +467,9 @@ def run_tile_dag(grid: TileGrid, edges: Iterable[tuple[int, int]], solve: Callab
 
     def run_group(group: int, *_deps):
         idxs = members[group]
-        if len(idxs) == 1:
-            solve(tiles[idxs[0]])
-            with lock:
-                counter["solves"] += 1
-            return group
-        # a work list: a tile is solved again only after a tile sending it flow changed
-        # (a sweep of the whole group per change made a long group cost its size squared)
+        # a work list: a tile is solved again only after a tile sending it flow changed (a
+        # lone tile has no receiver in its group: one solve); a sweep of the whole group
+        # per change re-solved tiles whose inflow had not changed
         heap = sorted(idxs)
         queued = set(idxs)
         limit = 4 * len(idxs) * grid.tile_size * len(idxs) + 8
