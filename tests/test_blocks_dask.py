@@ -314,3 +314,88 @@ def test_risk_refuses_inputs_other_than_those_potential_recorded(site, tmp_path,
                  str(site / "wft_heavy.tif")]
     assert main(ok) == 0
     assert json.loads((tmp_path / "r.json").read_text())["cells"] > 0
+
+
+# --- BlockWriter: whole blocks, once each, bytes independent of the tiling and the cache ---------
+
+BW_ROWS, BW_COLS, BW_BANDS = 300, 700, 5
+
+
+def _block_writer_file(path, blocks_plan, keep, data, cache_bytes):
+    """Write *data* through a BlockWriter over *blocks_plan* (tiles not kept are put as None)."""
+    from hydrorisk_gis.io.rasters import GridSpec
+    from hydrorisk_gis.ops.potential import stage_profile
+
+    grid = GridSpec(transform=TRANSFORM, crs=CRS_UTM, width=BW_COLS, height=BW_ROWS)
+    with rasterio.Env(GDAL_CACHEMAX=cache_bytes):
+        with rasterio.open(path, "w", **stage_profile(grid, BW_BANDS)) as dst:
+            assert dst.block_shapes[0] == (256, 256)  # tiled: a block row spans the rows of several row blocks
+            out = blocks.BlockWriter(dst, dtype=np.float32)
+            flat = [t for row in blocks_plan for t in row]
+            for t, k in zip(flat, keep):
+                out.put(t, data[:, t.r0:t.r0 + t.nr, t.c0:t.c0 + t.nc] if k else None)
+            out.close()
+    return out.written
+
+
+def test_block_writer_bytes_follow_neither_tiles_nor_cache(tmp_path):
+    rng = np.random.default_rng(7)
+    data = rng.random((BW_BANDS, BW_ROWS, BW_COLS), dtype=np.float32)
+    data[:, :, 256:512] = np.nan  # one column of blocks with no value: left out of the file (sparse)
+    # the whole array in one write, the cache large enough for everything: the plain GDAL reference
+    from hydrorisk_gis.io.rasters import GridSpec
+    from hydrorisk_gis.ops.potential import stage_profile
+
+    ref = tmp_path / "ref.tif"
+    grid = GridSpec(transform=TRANSFORM, crs=CRS_UTM, width=BW_COLS, height=BW_ROWS)
+    with rasterio.Env(GDAL_CACHEMAX=1 << 30), rasterio.open(ref, "w", **stage_profile(grid, BW_BANDS)) as dst:
+        dst.write(data)
+    shas = set()
+    for i, (block_rows, tile_cols, cache) in enumerate([(256, 256, 1 << 30), (256, 0, 1 << 14), (48, 50, 1 << 14),
+                                                        (16, 512, 1 << 30), (300, 77, 1 << 14)]):
+        plan = plan_tiles(BW_ROWS, BW_COLS, block_rows=block_rows, tile_cols=tile_cols)
+        flat = [t for row in plan for t in row]
+        # skip the tiles that hold no value, as the stages do
+        keep = [bool(np.isfinite(data[:, t.r0:t.r0 + t.nr, t.c0:t.c0 + t.nc]).any()) for t in flat]
+        path = tmp_path / f"bw{i}.tif"
+        written = _block_writer_file(path, plan, keep, data, cache)
+        assert written <= 6  # 2 block rows × 3 block columns; the all-NaN column may be put as values
+        got = _pixels(path)
+        assert got.tobytes() == data.tobytes()  # every cell once, NaN included
+        shas.add(_sha(path))
+    assert shas == {_sha(ref)}  # same bytes for every tiling and a 16 KiB cache (blocks evicted while written)
+    with rasterio.open(ref) as src:  # the NaN block column takes no disk
+        offsets = [src.get_tag_item(f"BLOCK_OFFSET_{x}_0", "TIFF", bidx=1) for x in range(3)]
+    assert offsets[0] and offsets[2] and not offsets[1]
+
+
+def test_block_writer_refuses_a_wrong_shape_and_an_unfinished_file(tmp_path):
+    from hydrorisk_gis.io.rasters import GridSpec
+    from hydrorisk_gis.ops.potential import stage_profile
+
+    grid = GridSpec(transform=TRANSFORM, crs=CRS_UTM, width=BW_COLS, height=BW_ROWS)
+    with rasterio.open(tmp_path / "x.tif", "w", **stage_profile(grid, 2)) as dst:
+        out = blocks.BlockWriter(dst, dtype=np.float32)
+        with pytest.raises(InvalidArgumentError, match="shape"):
+            out.put(Tile(0, 0, 10, 0, 10), np.zeros((2, 10, 11), np.float32))
+        out.put(Tile(0, 0, 256, 0, 256), np.zeros((2, 256, 256), np.float32))
+        with pytest.raises(RuntimeError, match="never completed"):
+            out.close()
+
+
+def test_stage_tiles_bound_the_tile_not_the_row_block():
+    # brute force over the rule: rows as asked (at most the height); columns the widened multiple, cut
+    # to the largest multiple of the unit within the budget, never below one unit
+    for height, width, block_rows, tile_cols, per_cell, budget, min_cells in [
+            (120, 64000, 256, 512, 98, 1 << 24, 1 << 17), (1000, 3000, 256, 0, 120, 1 << 26, 0),
+            (1000, 3000, 256, 0, 4000, 1 << 20, 0), (50, 400, 16, 24, 3, 10 ** 9, 0), (50, 400, 16, 24, 3, 1000, 0)]:
+        rows = min(block_rows, height)
+        cols = blocks.tile_columns(tile_cols, rows, width, min_cells=min_cells) or width
+        unit = tile_cols or 256
+        while cols * rows * per_cell > budget and cols > unit:
+            cols = (cols - 1) // unit * unit
+        plan = blocks.stage_tiles(height, width, block_rows=block_rows, tile_cols=tile_cols,
+                                  values_per_cell=per_cell, max_values=budget, min_cells=min_cells)
+        assert {t.nr for row in plan for t in row[:1]} <= {rows, height % rows}
+        assert plan[0][0].nc == min(cols, width)
+        assert sum(t.nr * t.nc for row in plan for t in row) == height * width

@@ -17,19 +17,26 @@ instead of each hand-writing a row-block loop:
    ``dask.distributed`` ``LocalCluster`` or on a remote scheduler's worker.
 4. :class:`TileRunner` computes the tasks with the chosen scheduler (``threads``,
    ``local-cluster`` or ``tcp://host:port``, :func:`parse_scheduler`) and hands the
-   results back in row-major order, at most ``2 × workers`` tasks ahead, so the stage
-   writes full-width row blocks in the same order whatever ran them: the GeoTIFF
-   bytes are the same for every scheduler and every ``tile_cols``.
+   results back in row-major order (:func:`run_tiles`), at most ``2 × workers`` tasks
+   ahead.
+5. :class:`BlockWriter` puts each result into the output GeoTIFF's blocks and writes a
+   block once, whole, when every tile over it has arrived, in row-major block order.
+   So each block is encoded once whatever the width of the grid (no partly written
+   block is evicted from GDAL's cache, read back and rewritten), and with pixel
+   interleaving the file's bytes are the same for every scheduler, ``tile_cols``,
+   ``block_rows`` and cache size (GDAL writes a pixel-interleaved block to disk in the
+   order its bands were last touched, and every block is touched once).
 
 Why this and not ``xarray.DataArray.map_blocks`` / ``dask.array.map_overlap``: the
 inputs are GeoTIFFs on disk and the halo a tile needs (the vehicle footprint of
 ``potential``, the bilinear source window of ``rain-classes``) is cheaper to *read*
 with the tile than to exchange between chunks of an array held in memory; and the
 outputs must be written in one file in a fixed order (a tiled-GeoTIFF store written
-from the workers would put the strips in completion order, so the bytes would follow
+from the workers would put the blocks in completion order, so the bytes would follow
 the scheduler). A task over a window is what ``map_blocks`` would call per chunk; the
-runner keeps the memory of the client at one row block of output and
-``2 × workers`` tiles in flight (one with one worker). :func:`tile_dask_array` gives the same tasks as a
+runner keeps the memory of the client at the blocks not yet complete (none carried
+over when the row blocks are whole GeoTIFF block rows) and ``2 × workers`` tiles in
+flight (one with one worker). :func:`tile_dask_array` gives the same tasks as a
 chunked ``dask.array`` for callers that want one (the numpy == dask tests).
 """
 
@@ -301,34 +308,41 @@ class TileRunner:
             fut.release()
 
 
-def run_row_blocks(func: Callable, blocks: list[list[Tile]], *, runner: TileRunner, label: str,
-                   keep: list[bool] | None = None) -> Iterator[tuple[list[Tile], list]]:
-    """Yield ``(tiles, results)`` per row block, in row order; a skipped tile's result is None.
+def run_tiles(func: Callable, blocks: list[list[Tile]], *, runner: TileRunner, label: str,
+              keep: list[bool] | None = None) -> Iterator[tuple[Tile, object]]:
+    """Yield ``(tile, result)`` for every tile of *blocks*, row-major; a skipped tile's result is None.
 
     *func* is called as ``func(tile)`` for each kept tile (``keep`` in the flat
     row-major order of *blocks*; default: every tile). Progress is logged through
-    :class:`Progress`.
+    :class:`Progress`. Only the tasks in flight are held, not a row block.
     """
     flat = [t for row in blocks for t in row]
     keep = [True] * len(flat) if keep is None else list(keep)
     if len(keep) != len(flat):
         raise InvalidArgumentError(f"keep has {len(keep)} flags for {len(flat)} tiles")
     todo = [t for t, k in zip(flat, keep) if k]
-    kept = {(t.r0, t.c0) for t in todo}
     with Progress(label, len(flat)) as progress:
         progress.advance(len(flat) - len(todo))
         results = runner.ordered(func, todo)
-        for row in blocks:
-            out = []
-            for t in row:
-                if (t.r0, t.c0) in kept:
-                    out.append(next(results))
-                    progress.advance()
-                else:
-                    out.append(None)
-            yield row, out
+        for t, k in zip(flat, keep):
+            if k:
+                res = next(results)
+                progress.advance()
+                yield t, res
+            else:
+                yield t, None
     if len(flat) != len(todo):
         log.info("%s: %d of %d tiles skipped (no cell to evaluate)", label, len(flat) - len(todo), len(flat))
+
+
+def run_row_blocks(func: Callable, blocks: list[list[Tile]], *, runner: TileRunner, label: str,
+                   keep: list[bool] | None = None) -> Iterator[tuple[list[Tile], list]]:
+    """:func:`run_tiles` grouped by row block: ``(tiles, results)`` per row block, in row order."""
+    tiles = run_tiles(func, blocks, runner=runner, label=label, keep=keep)
+    for row in blocks:
+        yield row, [next(tiles)[1] for _ in row]
+    for _ in tiles:  # ends the progress line
+        pass
 
 
 def tile_dask_array(func: Callable, blocks: list[list[Tile]], *, bands: int, dtype, fill=np.nan):
@@ -352,14 +366,102 @@ def tile_dask_array(func: Callable, blocks: list[list[Tile]], *, bands: int, dty
     return da.concatenate(rows, axis=1)
 
 
-def assemble(tiles: list[Tile], arrays: list, *, bands: int, width: int, dtype, fill=np.nan) -> np.ndarray:
-    """One full-width row block (bands, nr, width) from its tiles' arrays (None: *fill*)."""
-    nr = tiles[0].nr
-    out = np.full((bands, nr, width), fill, dtype=dtype)
-    for t, a in zip(tiles, arrays):
-        if a is not None:
-            out[:, :, t.c0:t.c0 + t.nc] = a
-    return out
+class BlockWriter:
+    """Tiles of a stage written into an open GeoTIFF as whole blocks, each once, in row-major block order.
+
+    :meth:`put` copies a tile's values (bands, nr, nc) into the blocks it overlaps
+    (``None``: a tile not computed, nodata); a block is written with one
+    ``dst.write`` when every cell of it has been put, and only after every block
+    before it in row-major order. A block that got only ``None`` tiles is not written
+    at all (with ``SPARSE_OK=TRUE`` it reads as nodata and takes no disk; GDAL also
+    leaves out a written block holding only nodata, so the file does not depend on
+    which tiles were skipped). Memory: the blocks not yet complete; none is carried
+    from one row block to the next when the row blocks are whole block rows.
+
+    The output should be pixel-interleaved (GDAL's default): GDAL then writes a block's
+    bytes when it leaves the cache or at close, in either case in the order the blocks
+    were written here, so the file's bytes do not depend on the cache size or on what
+    other threads read meanwhile. (A band-interleaved file's blocks still in the cache at
+    close are written band by band, so its layout would follow the cache.)
+    """
+
+    def __init__(self, dst, *, dtype, fill=np.nan):
+        self.dst, self.dtype, self.fill = dst, np.dtype(dtype), fill
+        self.bh, self.bw = dst.block_shapes[0]
+        self.height, self.width, self.bands = dst.height, dst.width, dst.count
+        self.nby, self.nbx = -(-self.height // self.bh), -(-self.width // self.bw)
+        self._pending: dict[int, list] = {}  # flat block index -> [array or None, cells put]
+        self._complete: set[int] = set()
+        self._next = 0  # the next block to write, row-major
+        self.written = 0  # blocks written (not all nodata)
+
+    def _shape(self, k: int) -> tuple[int, int, int, int]:
+        by, bx = divmod(k, self.nbx)
+        r0, c0 = by * self.bh, bx * self.bw
+        return r0, c0, min(self.bh, self.height - r0), min(self.bw, self.width - c0)
+
+    def put(self, tile: Tile, values) -> None:
+        """Put *values* (shape (bands, tile.nr, tile.nc), or None for nodata) at *tile*'s window."""
+        if values is not None and np.shape(values) != (self.bands, tile.nr, tile.nc):
+            raise InvalidArgumentError(f"tile at row {tile.r0}, column {tile.c0} has shape {np.shape(values)}, "
+                                       f"expected {(self.bands, tile.nr, tile.nc)}")
+        for by in range(tile.r0 // self.bh, (tile.r0 + tile.nr - 1) // self.bh + 1):
+            for bx in range(tile.c0 // self.bw, (tile.c0 + tile.nc - 1) // self.bw + 1):
+                k = by * self.nbx + bx
+                r0, c0, nr, nc = self._shape(k)
+                a0, a1 = max(r0, tile.r0), min(r0 + nr, tile.r0 + tile.nr)
+                b0, b1 = max(c0, tile.c0), min(c0 + nc, tile.c0 + tile.nc)
+                entry = self._pending.setdefault(k, [None, 0])
+                if values is not None:
+                    if entry[0] is None:
+                        entry[0] = np.full((self.bands, nr, nc), self.fill, dtype=self.dtype)
+                    entry[0][:, a0 - r0:a1 - r0, b0 - c0:b1 - c0] = \
+                        values[:, a0 - tile.r0:a1 - tile.r0, b0 - tile.c0:b1 - tile.c0]
+                entry[1] += (a1 - a0) * (b1 - b0)
+                if entry[1] == nr * nc:
+                    self._complete.add(k)
+        self._flush()
+
+    def _flush(self) -> None:
+        from rasterio.windows import Window
+
+        while self._next in self._complete:
+            k = self._next
+            array = self._pending.pop(k)[0]
+            self._complete.discard(k)
+            if array is not None:
+                r0, c0, nr, nc = self._shape(k)
+                self.dst.write(array, window=Window(c0, r0, nc, nr))
+                self.written += 1
+            self._next += 1
+
+    def close(self) -> None:
+        """Check every block was put whole (a programming error otherwise)."""
+        if self._next != self.nby * self.nbx:
+            raise RuntimeError(f"BlockWriter: {self.nby * self.nbx - self._next} block(s) never completed")
+
+
+def stage_tiles(height: int, width: int, *, block_rows: int, tile_cols: int, values_per_cell: int,
+                max_values: int, min_cells: int = 0) -> list[list[Tile]]:
+    """The tiles of a per-cell stage: row blocks of *block_rows* rows (at most the grid's
+    height), tiles of *tile_cols* columns widened to *min_cells* cells
+    (:func:`tile_columns`), then narrowed so that one tile holds at most about
+    *max_values* values (*values_per_cell* per cell): to a multiple of *tile_cols*, or of
+    256 columns for a full-width request, never below one such unit.
+
+    The bound is on the tile, not on the row block: a tile's arrays, not the grid's
+    width, set the memory of a task and of the :class:`BlockWriter`.
+    """
+    if block_rows < 1 or tile_cols < 0:
+        raise InvalidArgumentError(f"block rows must be >= 1 and tile columns >= 0 (0 = full width), got "
+                                   f"{block_rows} and {tile_cols}")
+    rows = max(1, min(int(block_rows), int(height)))
+    cols = tile_columns(tile_cols, rows, width, min_cells=min_cells) or int(width)
+    cap = int(max_values) // (rows * max(1, int(values_per_cell)))
+    if cols > cap:
+        unit = int(tile_cols) if tile_cols > 0 else 256
+        cols = max(unit, cap // unit * unit)
+    return plan_tiles(height, width, block_rows=rows, tile_cols=0 if cols >= width else cols)
 
 
 def halo_cells(reach_m: float, cell_m: float) -> int:

@@ -479,25 +479,18 @@ def evaluate_cells(cells: dict, inputs: PotentialInputs, *, detail: bool = False
 # --- potential.tif ------------------------------------------------------------------------
 
 def stage_profile(grid: GridSpec, count: int, *, fast: bool = False) -> dict:
-    """GeoTIFF profile of potential.tif (*fast*: ZSTD strips) and risk.tif (float32, NaN nodata)."""
+    """GeoTIFF profile of potential.tif (*fast*: ZSTD level 1) and risk.tif (deflate): float32, NaN
+    nodata, 256 × 256 tiles (:func:`~hydrorisk_gis.io.rasters.gtiff_profile`), pixel-interleaved and
+    sparse (a block off the lanes takes no disk).
+
+    Both are written block by block (:class:`hydrorisk_gis.ops.blocks.BlockWriter`): each
+    tile encoded once, and the bytes the same whatever the tiling, scheduler or cache.
+    """
     profile = gtiff_profile(grid, count, dtype="float32", nodata=np.nan)
+    profile.update(SPARSE_OK="TRUE", INTERLEAVE="PIXEL")
     if fast:  # work file with many bands: ZSTD level 1 writes ~2.5x faster than deflate at the same size
         profile.update(compress="zstd", zstd_level=1)
-        # strips of STRIP_ROWS rows: the row blocks below write and read whole strips, so GDAL never
-        # re-reads and recompresses a half-written 256-row tile row of a very wide grid
-        profile.update(tiled=False, blockysize=STRIP_ROWS)
-        profile.pop("blockxsize", None)
     return profile
-
-
-#: rows per strip of potential.tif; every row block is a multiple of it
-STRIP_ROWS = 16
-
-
-def rows_per_block(requested: int, values_per_row: int, budget: int) -> int:
-    """Rows per block: at most *requested*, about *budget* values, a multiple of STRIP_ROWS."""
-    rows = min(requested, budget // max(1, values_per_row))
-    return max(STRIP_ROWS, rows // STRIP_ROWS * STRIP_ROWS)
 
 
 def check_inputs(inputs: PotentialInputs) -> GridSpec:
@@ -582,9 +575,11 @@ def potential_raster(out_path: str | Path, inputs: PotentialInputs, *, block_row
     scenarios, vehicles and WFT classes, the mechanism codes, the footprint and the
     speed spread.
 
-    The grid is cut into row blocks of *block_rows* rows (a multiple of the strip
-    height, bounded to ~2²⁶ output values) and tiles of *tile_cols* columns (0 = full
-    width); tiles without a travel-lane cell (no finite ``speed_kmh``) are skipped.
+    The grid is cut into row blocks of *block_rows* rows and tiles of *tile_cols*
+    columns (0 = full width), each tile bounded to ~2²⁶ output values
+    (:func:`~hydrorisk_gis.ops.blocks.stage_tiles`); tiles without a travel-lane cell
+    (no finite ``speed_kmh``) are skipped, and the tiles are written block by block
+    (:class:`~hydrorisk_gis.ops.blocks.BlockWriter`).
     *scheduler* (:class:`hydrorisk_gis.ops.blocks.Scheduler`, default threads with
     *workers* threads) runs the tiles; the file is the same byte for byte whatever
     the scheduler, *workers* and *tile_cols*. *min_tile_cells* widens the tiles of
@@ -592,8 +587,7 @@ def potential_raster(out_path: str | Path, inputs: PotentialInputs, *, block_row
     the command passes :data:`~hydrorisk_gis.ops.blocks.MIN_TILE_CELLS`).
     """
     from hydrorisk_gis.kernels.operating import speed_quadrature
-    from hydrorisk_gis.ops.blocks import (Scheduler, TileRunner, assemble, occupied, plan_tiles, run_row_blocks,
-                                          tile_columns)
+    from hydrorisk_gis.ops.blocks import BlockWriter, Scheduler, TileRunner, occupied, run_tiles, stage_tiles
 
     t0 = time.perf_counter()
     grid = check_inputs(inputs)
@@ -612,10 +606,9 @@ def potential_raster(out_path: str | Path, inputs: PotentialInputs, *, block_row
                              "offsets_kmh": offsets.tolist(), "weights": weights.tolist()}}
     n_cells = 0
     n_fallback = 0
-    # bound the output buffer to ~2**26 values (256 MiB of float32) however wide the grid is
-    block_rows = rows_per_block(block_rows, len(names) * grid.width, 1 << 26)
-    blocks = plan_tiles(grid.height, grid.width, block_rows=block_rows,
-                        tile_cols=tile_columns(tile_cols, block_rows, grid.width, min_cells=min_tile_cells))
+    # a tile holds at most ~2**26 output values (256 MiB of float32) however wide the grid is
+    blocks = stage_tiles(grid.height, grid.width, block_rows=block_rows, tile_cols=tile_cols,
+                         values_per_cell=len(names), max_values=1 << 26, min_cells=min_tile_cells)
     keep = occupied(inputs.operating, "speed_kmh", [t for row in blocks for t in row])
     # absolute paths in the tasks: a worker of a remote scheduler need not share this process's folder
     # (the files must be on a file system it sees); the tag keeps the paths as given
@@ -625,16 +618,14 @@ def potential_raster(out_path: str | Path, inputs: PotentialInputs, *, block_row
             for i, name in enumerate(names, start=1):
                 dst.set_band_description(i, name)
             dst.update_tags(hydrorisk_potential=json.dumps(meta), hydrorisk_potential_inputs=inputs.to_json())
+            out = BlockWriter(dst, dtype=np.float32)
             with TileRunner(scheduler or Scheduler(workers=workers)) as runner:
-                for tiles, results in run_row_blocks(task, blocks, runner=runner, label="potential", keep=keep):
-                    arrays = []
-                    for res in results:
-                        if res is not None:
-                            n_cells += res[1]
-                            n_fallback += res[2]
-                        arrays.append(None if res is None else res[0])
-                    stack = assemble(tiles, arrays, bands=len(names), width=grid.width, dtype=np.float32)
-                    dst.write(stack, window=Window(0, tiles[0].r0, grid.width, tiles[0].nr))
+                for tile, res in run_tiles(task, blocks, runner=runner, label="potential", keep=keep):
+                    if res is not None:
+                        n_cells += res[1]
+                        n_fallback += res[2]
+                    out.put(tile, None if res is None else res[0])
+            out.close()
     if n_fallback:
         log.warning("potential: %d of %d cells had less than half their footprint on the surface (edges, holes); "
                     "their grade and cross-slope are the cell's own gradient", n_fallback, n_cells)

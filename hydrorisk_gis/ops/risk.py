@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 import rasterio
-from rasterio.windows import Window
 
 from hydrorisk_gis.errors import ConfigError, DataFileError, GridMismatchError, InvalidArgumentError
 from hydrorisk_gis.io.atomic import atomic_output, write_json
@@ -34,7 +33,7 @@ from hydrorisk_gis.io.rasters import GridSpec, open_raster, read_grid_spec, requ
 from hydrorisk_gis.kernels.friction import MECHANISMS
 from hydrorisk_gis.kernels.sums import ExactSum
 from hydrorisk_gis.ops.potential import (DEFAULT_TILE_COLS, PotentialInputs, evaluate_cells, load_block,
-                                         read_potential_inputs, rows_per_block, stage_profile)
+                                         read_potential_inputs, stage_profile)
 
 log = logging.getLogger(__name__)
 
@@ -141,10 +140,13 @@ def risk_tile(spec: RiskTileSpec, tile) -> dict:
     win = tile.window
     ncell = tile.nr * tile.nc
     with rasterio.open(spec.potential) as psrc, rasterio.open(spec.rain_classes) as rsrc:
-        hp = np.stack([psrc.read(b, window=win) for b in spec.hp_index]).astype(np.float64).reshape(n_s, n_v, n_w, -1)
-        mech = np.stack([psrc.read(b, window=win) for b in spec.mech_index]).astype(np.float64).reshape(n_w, -1)
-        pw = np.stack([rsrc.read(b, window=win) for b in spec.p_index]).astype(np.float64).reshape(n_w, -1)
-        extra = [psrc.read(b, window=win).ravel() for b in spec.extra_index]
+        # every band in one read: a pixel-interleaved block is decoded once, not once per band
+        stack = psrc.read(list(spec.hp_index + spec.mech_index + spec.extra_index), window=win)
+        pw = rsrc.read(list(spec.p_index), window=win).astype(np.float64).reshape(n_w, -1)
+    n_hp = len(spec.hp_index)
+    hp = stack[:n_hp].astype(np.float64).reshape(n_s, n_v, n_w, -1)
+    mech = stack[n_hp:n_hp + n_w].astype(np.float64).reshape(n_w, -1)
+    extra = [b.ravel() for b in stack[n_hp + n_w:]]
     valid = (np.all(np.isfinite(hp.reshape(-1, hp.shape[-1])), axis=0) & np.all(np.isfinite(pw), axis=0)
              & np.all(np.isin(mech, (0, 1, 2)), axis=0))
     idx = np.flatnonzero(valid)
@@ -221,17 +223,18 @@ def risk_raster(out_path: str | Path, json_path: str | Path, *, potential: str |
     reads (``{"scenario", "cells": [{"vehicle_class", "alpha", "beta",
     "required_a_brk_g", "required_a_y_g", "envelopes": [...]}]}``).
 
-    The grid is cut into row blocks (*block_rows*, bounded to ~2²³ H_P values) and
-    tiles of *tile_cols* columns (0 = full width) run by *scheduler*
+    The grid is cut into row blocks of *block_rows* rows and tiles of *tile_cols*
+    columns (0 = full width), each bounded to ~2²⁴ H_P values
+    (:func:`~hydrorisk_gis.ops.blocks.stage_tiles`), run by *scheduler*
     (:class:`hydrorisk_gis.ops.blocks.Scheduler`, default threads with *workers*
-    threads); tiles without a potential are skipped. risk.tif is the same byte for
+    threads); tiles without a potential are skipped, and the tiles are written block by
+    block (:class:`~hydrorisk_gis.ops.blocks.BlockWriter`). risk.tif is the same byte for
     byte, and risk.json's sums (exact, ``kernels.sums``) the same, whatever the
     scheduler, *workers* and *tile_cols*. *min_tile_cells* widens the tiles of short
     row blocks (:func:`hydrorisk_gis.ops.blocks.tile_columns`; the command passes
     :data:`~hydrorisk_gis.ops.blocks.MIN_TILE_CELLS`).
     """
-    from hydrorisk_gis.ops.blocks import (Scheduler, TileRunner, assemble, occupied, plan_tiles, run_row_blocks,
-                                          tile_columns)
+    from hydrorisk_gis.ops.blocks import BlockWriter, Scheduler, TileRunner, occupied, run_tiles, stage_tiles
 
     t0 = time.perf_counter()
     if rank_worst_by not in RANK_WORST_BY:
@@ -270,8 +273,6 @@ def risk_raster(out_path: str | Path, json_path: str | Path, *, potential: str |
     p_vehicle = [float(v["share"]) for v in inputs.fleet["classes"]]
     out_names = risk_band_names(scenarios)
     n_s, n_v, n_w = len(scenarios), len(vehicles), len(classes)
-    # blocks of at most ~8 M H_P values (64 MB as float64) whatever the grid's width
-    block_rows = rows_per_block(block_rows, n_s * n_v * n_w * grid.width, 1 << 23)
     spec = RiskTileSpec(
         potential=potential.resolve(), rain_classes=rain_classes.resolve(),  # absolute: any worker can open them
         hp_index=tuple(pnames.index(hp_band(s, v, w)) + 1 for s in scenarios for v in vehicles for w in classes),
@@ -280,8 +281,9 @@ def risk_raster(out_path: str | Path, json_path: str | Path, *, potential: str |
         extra_index=tuple(pnames.index(b) + 1 for b in (f"min_pm_g__{primary}", "grade", "cross_slope")),
         scenarios=tuple(scenarios), n_vehicles=n_v, p_vehicle=tuple(p_vehicle), i_primary=scenarios.index(primary),
         out_names=tuple(out_names), worst_cells=worst_cells, rank_worst_by=rank_worst_by)
-    blocks = plan_tiles(grid.height, grid.width, block_rows=block_rows,
-                        tile_cols=tile_columns(tile_cols, block_rows, grid.width, min_cells=min_tile_cells))
+    # tiles of at most ~16 M H_P values (128 MiB as float64) whatever the grid's width
+    blocks = stage_tiles(grid.height, grid.width, block_rows=block_rows, tile_cols=tile_cols,
+                         values_per_cell=n_s * n_v * n_w, max_values=1 << 24, min_cells=min_tile_cells)
     keep = occupied(potential, spec.hp_index[0], [t for row in blocks for t in row])
     best: list[dict] = []  # the worst cells so far
     # exact sums: the means in risk.json do not follow the blocks, tiles or scheduler (kernels.sums)
@@ -295,25 +297,23 @@ def risk_raster(out_path: str | Path, json_path: str | Path, *, potential: str |
             dst.update_tags(dominant_rain_class=json.dumps(dict(enumerate(classes))),
                             dominant_vehicle_class=json.dumps(dict(enumerate(vehicles))),
                             dominant_mechanism=json.dumps(dict(enumerate(MECHANISMS))), primary_scenario=primary)
+            out = BlockWriter(dst, dtype=np.float32)
             with TileRunner(scheduler or Scheduler(workers=workers)) as runner:
-                for tiles, results in run_row_blocks(partial(risk_tile, spec), blocks, runner=runner, label="risk",
-                                                     keep=keep):
-                    for res in results:
-                        if res is None:
-                            continue
-                        n_cells += res["cells"]
-                        for s, part in res["stats"].items():
-                            st = stats[s]
-                            st["sum"] += part["sum"]
-                            st["max"] = max(st["max"], part["max"])
-                            for total, add in zip(st["sum_parts"], part["sum_parts"]):
-                                total += add
-                            st["max_film"] = max(st["max_film"], part["max_film"])
-                        best = sorted(best + res["best"],
-                                      key=lambda c: (-c["key"], -c["total"], c["row"], c["col"]))[:worst_cells]
-                    block = assemble(tiles, [None if r is None else r["values"] for r in results],
-                                     bands=len(out_names), width=grid.width, dtype=np.float32)
-                    dst.write(block, window=Window(0, tiles[0].r0, grid.width, tiles[0].nr))
+                for tile, res in run_tiles(partial(risk_tile, spec), blocks, runner=runner, label="risk", keep=keep):
+                    out.put(tile, None if res is None else res["values"])
+                    if res is None:
+                        continue
+                    n_cells += res["cells"]
+                    for s, part in res["stats"].items():
+                        st = stats[s]
+                        st["sum"] += part["sum"]
+                        st["max"] = max(st["max"], part["max"])
+                        for total, add in zip(st["sum_parts"], part["sum_parts"]):
+                            total += add
+                        st["max_film"] = max(st["max_film"], part["max_film"])
+                    best = sorted(best + res["best"],
+                                  key=lambda c: (-c["key"], -c["total"], c["row"], c["col"]))[:worst_cells]
+            out.close()
         if n_cells == 0:
             raise DataFileError("no pavement cell has both potentials and rain-class probabilities; check the inputs")
     summary = {
