@@ -14,7 +14,9 @@
   AND across dimensions); an empty selection names the filter and the values that
   do occur.
 - Reading is chunked (``chunk_size`` points at a time) and only points inside the
-  grid are kept, so a big file costs memory only for its points on the grid.
+  grid are kept, so a big file costs memory only for its points on the grid;
+  :func:`iter_scan_chunks` hands them over chunk by chunk (the surface stage bins
+  them to disk by tile), :func:`read_scan_points` joins them in memory.
 """
 
 from __future__ import annotations
@@ -74,6 +76,30 @@ class ScanPoints:
     @property
     def points_on_grid(self) -> int:
         return int(self.x_m.size)
+
+
+@dataclass
+class ScanRead:
+    """What :func:`iter_scan_chunks` read, filled in as it goes (the fields of :class:`ScanPoints`
+    without the points).
+
+    Attributes
+    ----------
+    points_read, points_selected, points_on_grid : int
+        Points in the file(s), passing the filter (anywhere), and of those inside the grid.
+    crs, crs_source, vertical_unit : str
+        As :class:`ScanPoints` (the distinct texts of the files, ``"; "``-joined).
+    files : list of str
+        The files given.
+    """
+
+    points_read: int = 0
+    points_selected: int = 0
+    points_on_grid: int = 0
+    crs: str = ""
+    crs_source: str = ""
+    vertical_unit: str = ""
+    files: list[str] = field(default_factory=list)
 
 
 def _flag_values(value) -> list[str]:
@@ -200,8 +226,31 @@ def _describe_values(values: set, limit: int = SHOWN_VALUES) -> str:
 
 
 def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension=None,
-                     vertical_units: str | None = None, chunk_size: int = CHUNK_POINTS) -> ScanPoints:
-    """Read, select and reproject LAS/LAZ points that fall inside *grid*.
+                     vertical_units: str | None = None, chunk_size: int | None = None) -> ScanPoints:
+    """Read, select and reproject LAS/LAZ points that fall inside *grid*, all held in memory.
+
+    The points of :func:`iter_scan_chunks` (same parameters and errors), joined in file order.
+    """
+    read = ScanRead()
+    xs, ys, zs = [], [], []
+    for x, y, z in iter_scan_chunks(paths, grid, crs=crs, classes=classes, dimension=dimension,
+                                    vertical_units=vertical_units, chunk_size=chunk_size, read=read):
+        xs.append(x)
+        ys.append(y)
+        zs.append(z)
+    return ScanPoints(np.concatenate(xs), np.concatenate(ys), np.concatenate(zs), read.points_read,
+                      read.points_selected, read.crs, read.crs_source, read.vertical_unit, read.files)
+
+
+def iter_scan_chunks(paths, grid: GridSpec, *, crs=None, classes=None, dimension=None,
+                     vertical_units: str | None = None, chunk_size: int | None = None, read: ScanRead | None = None):
+    """Read, select and reproject LAS/LAZ points that fall inside *grid*, one chunk at a time.
+
+    Yields ``(x_m, y_m, z_m)`` (float64 arrays, m, grid CRS) of each chunk's selected points
+    inside the grid, in file order (files in the given order); only one chunk is held at a time.
+    *read* (a :class:`ScanRead`) receives the counts and the CRS / unit texts as the files are
+    read; the errors below are raised as soon as they are known (an empty selection at the end
+    of its file, no point on the grid after the last file).
 
     Parameters
     ----------
@@ -220,8 +269,10 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
         :func:`parse_dimension_filters`) or a dict ``{name: values}``.
     vertical_units : {"m", "ft", "us-ft"}, optional
         Unit of the heights (``--scan-vertical-units``).
-    chunk_size : int
-        Points read per chunk.
+    chunk_size : int, optional
+        Points read per chunk (default :data:`CHUNK_POINTS`, looked up at the call).
+    read : ScanRead, optional
+        Filled with the counts and the CRS / unit texts.
 
     Raises
     ------
@@ -238,14 +289,16 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
 
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
+    read = ScanRead() if read is None else read
+    read.files = [str(p) for p in paths]
+    chunk_size = CHUNK_POINTS if chunk_size is None else chunk_size
     classes = parse_classes(classes)
     if isinstance(dimension, dict):
         dimensions = {str(k): tuple(float(v) for v in np.atleast_1d(vals)) for k, vals in dimension.items()} or None
     else:
         dimensions = parse_dimension_filters(dimension)
     west, south, east, north = grid.bounds
-    xs, ys, zs = [], [], []
-    total_read = total_selected = 0
+    on_grid = 0
     crs_text, crs_source, unit_source = [], [], []
     outside_extents = []
     for raw in paths:
@@ -266,6 +319,8 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
             crs_text.append(scan_crs.name)
             crs_source.append(source)
             unit_source.append(unit_src)
+            read.crs, read.crs_source, read.vertical_unit = ("; ".join(dict.fromkeys(t))
+                                                             for t in (crs_text, crs_source, unit_source))
             log.info("scan '%s': %d points, CRS %s (%s), heights %s", path, header.point_count, scan_crs.name,
                      source, unit_src)
             seen_classes: set[int] = set()
@@ -275,7 +330,7 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
             xmax = ymax = -np.inf
             for chunk in _chunks(reader, int(chunk_size), path):
                 n = len(chunk)
-                total_read += n
+                read.points_read += n
                 keep = np.ones(n, dtype=bool)
                 if classes is not None:
                     cls = np.asarray(chunk.classification)
@@ -296,9 +351,9 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
                 ymin, ymax = min(ymin, float(np.min(y))), max(ymax, float(np.max(y)))
                 inside = (x >= west) & (x < east) & (y > south) & (y <= north) & np.isfinite(z)
                 if inside.any():
-                    xs.append(np.asarray(x)[inside])
-                    ys.append(np.asarray(y)[inside])
-                    zs.append(z[inside])
+                    on_grid += int(inside.sum())
+                    read.points_on_grid = on_grid
+                    yield np.asarray(x)[inside], np.asarray(y)[inside], z[inside]
             if file_selected == 0 and (classes is not None or dimensions is not None):
                 parts = []
                 if classes is not None:
@@ -321,16 +376,10 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
                     f"'{path.name}' coordinates ({lo[0]:.1f}, {lo[1]:.1f}, {hi[0]:.1f}, {hi[1]:.1f}) are outside "
                     f"the area of its CRS {scan_crs.name} ({source}), so that CRS is wrong"
                 )
-            total_selected += file_selected
-    x = np.concatenate(xs) if xs else np.empty(0)
-    y = np.concatenate(ys) if ys else np.empty(0)
-    z = np.concatenate(zs) if zs else np.empty(0)
-    if x.size == 0:
+            read.points_selected += file_selected
+    if on_grid == 0:
         raise GridMismatchError(
             f"no selected scan point lies inside the working grid ({west:.1f}, {south:.1f}, {east:.1f}, {north:.1f}) "
             f"in {grid.crs.to_string()}: " + "; ".join(outside_extents)
             + " (grid CRS, W S E N); check --scan-crs, the scan files and --bounds/--extent-from"
         )
-    return ScanPoints(x, y, z, total_read, total_selected, "; ".join(dict.fromkeys(crs_text)),
-                      "; ".join(dict.fromkeys(crs_source)), "; ".join(dict.fromkeys(unit_source)),
-                      [str(p) for p in paths])

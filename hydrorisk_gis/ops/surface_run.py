@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import tempfile
 import time
 from pathlib import Path
 
@@ -21,7 +22,7 @@ from hydrorisk_gis.io.atomic import ensure_writable_dir, output_set, write_json
 from hydrorisk_gis.io.dem import read_dem, read_raster_on_grid
 from hydrorisk_gis.io.grid import Footprint, check_footprint_mode, grid_from_vector_extent, working_grid
 from hydrorisk_gis.io.job_resources import require_grid_fits_memory
-from hydrorisk_gis.io.pointcloud import read_scan_points
+from hydrorisk_gis.io.pointcloud import ScanRead, iter_scan_chunks, read_scan_points
 from hydrorisk_gis.io.rasters import write_raster
 from hydrorisk_gis.ops.surface import fill_small_gaps, fuse, grid_points, measure_offset
 from hydrorisk_gis.ops.texture import mpd_from_points, rut_depth_raster
@@ -36,19 +37,29 @@ POINT_CLOUD_SUFFIXES = (".las", ".laz")
 TILE_CELLS = 512
 
 
-def _read_scans(scan_paths, grid, scan_crs, scan_classes, scan_dimension, scan_statistic, scan_vertical_units):
-    """(gridded scan rasters, the summary's ``scan`` entry, the points of the LAS/LAZ scans or None)."""
+def _read_scans(scan_paths, grid, scan_crs, scan_classes, scan_dimension, scan_statistic, scan_vertical_units,
+                spill=None):
+    """(gridded scan rasters, the summary's ``scan`` entry, the points of the LAS/LAZ scans or None).
+
+    With *spill* (a :class:`SpilledPoints`) the points are binned into it chunk by chunk and
+    None is returned for them: only one chunk is in memory at a time.
+    """
     las_paths = [p for p in scan_paths if Path(p).suffix.lower() in POINT_CLOUD_SUFFIXES]
     raster_scans = [p for p in scan_paths if Path(p).suffix.lower() not in POINT_CLOUD_SUFFIXES]
     scan_info = {"files": [str(p) for p in scan_paths], "points_read": 0, "points_selected": 0,
                  "points_on_grid": 0, "statistic": scan_statistic}
     points = None
     if las_paths:
-        points = read_scan_points(las_paths, grid, crs=scan_crs, classes=scan_classes, dimension=scan_dimension,
-                                  vertical_units=scan_vertical_units)
-        scan_info.update(points_read=points.points_read, points_selected=points.points_selected,
-                         points_on_grid=points.points_on_grid, crs=points.crs, crs_source=points.crs_source,
-                         vertical_unit=points.vertical_unit)
+        kw = dict(crs=scan_crs, classes=scan_classes, dimension=scan_dimension, vertical_units=scan_vertical_units)
+        if spill is None:
+            read = points = read_scan_points(las_paths, grid, **kw)
+        else:
+            read = ScanRead()
+            for x, y, z in iter_scan_chunks(las_paths, grid, read=read, **kw):
+                spill.add(x, y, z)
+        scan_info.update(points_read=read.points_read, points_selected=read.points_selected,
+                         points_on_grid=read.points_on_grid, crs=read.crs, crs_source=read.crs_source,
+                         vertical_unit=read.vertical_unit)
     return raster_scans, scan_info, points
 
 
@@ -151,14 +162,17 @@ def run_surface(*, dem_paths, scan_paths=(), scan_crs=None, scan_classes=None, s
                             network_layer=network_layer, polygons=pavement_polygons,
                             polygons_layer=pavement_polygons_layer, tile_size=tile_cells)
     if fp is not None:
-        return _run_surface_tiles(
-            fp, t0, dem_paths=dem_paths, scan_paths=scan_paths, scan_crs=scan_crs, scan_classes=scan_classes,
-            scan_dimension=scan_dimension, scan_statistic=scan_statistic, vertical_units=vertical_units,
-            scan_vertical_units=scan_vertical_units, fill_max_cells=fill_max_cells, mpd_raster=mpd_raster,
-            default_mpd_mm=default_mpd_mm, network=network, network_layer=network_layer,
-            pavement_polygons=pavement_polygons, pavement_polygons_layer=pavement_polygons_layer,
-            straightedge_m=straightedge_m, rut_half_width_m=rut_half_width_m, seam_cells=seam_cells,
-            offset_warn_m=offset_warn_m, tile_cells=tile_cells, outdir=outdir)
+        # the scan points binned by tile on disk beside the outputs; removed at the end, also on an error
+        with tempfile.TemporaryDirectory(prefix=".surface_spill_", dir=outdir) as spill_dir:
+            return _run_surface_tiles(
+                fp, t0, spill_dir, dem_paths=dem_paths, scan_paths=scan_paths, scan_crs=scan_crs,
+                scan_classes=scan_classes, scan_dimension=scan_dimension, scan_statistic=scan_statistic,
+                vertical_units=vertical_units, scan_vertical_units=scan_vertical_units,
+                fill_max_cells=fill_max_cells, mpd_raster=mpd_raster,
+                default_mpd_mm=default_mpd_mm, network=network, network_layer=network_layer,
+                pavement_polygons=pavement_polygons, pavement_polygons_layer=pavement_polygons_layer,
+                straightedge_m=straightedge_m, rut_half_width_m=rut_half_width_m, seam_cells=seam_cells,
+                offset_warn_m=offset_warn_m, tile_cells=tile_cells, outdir=outdir)
     require_grid_fits_memory(grid, rule="surface")  # an absurd grid is refused here, with the estimate
 
     if dem_paths:
@@ -335,46 +349,83 @@ def _merge_reports(total: dict, reports) -> None:
             total[rep.path] = rep
 
 
-class _PointIndex:
-    """Scan points sorted by the tile of their cell, to pick a tile's (with its halo) quickly.
+def footprint_tile_keys(windows, grid, tile: int, halo: int) -> np.ndarray:
+    """Tile keys (``row // tile * tiles_per_row + col // tile``, sorted) that the windows
+    ``(r0, c0, nr, nc)`` of *tile* cells touch with their *halo* (cells): the tiles whose
+    points a footprint run reads (``halo`` <= ``tile``, so at most 3 x 3 around each window)."""
+    ntc = -(-grid.width // tile)
+    keys = set()
+    for r0, c0, nr, nc in windows:
+        hr0, hc0 = max(0, r0 - halo), max(0, c0 - halo)
+        hr1, hc1 = min(grid.height, r0 + nr + halo), min(grid.width, c0 + nc + halo)
+        for ti in range(hr0 // tile, (hr1 - 1) // tile + 1):
+            keys.update(ti * ntc + tj for tj in range(hc0 // tile, (hc1 - 1) // tile + 1))
+    return np.array(sorted(keys), dtype=np.int64)
 
-    The point arrays are put in tile order in place (no second copy); a point off the grid
-    gets key -1 and is never picked. 8 bytes per point beside the points themselves.
+
+class SpilledPoints:
+    """Scan points binned by the tile of their cell into one raw file per tile in *folder*.
+
+    :meth:`add` appends a chunk's points to the files of their tiles, as records of three
+    float64 (x, y, z in m; 24 bytes a point, the values unchanged), keeping file order within
+    a tile; points of tiles not in *keys* (a sorted array of tile keys, e.g.
+    :func:`footprint_tile_keys`), or off the grid, are dropped. :meth:`take` reads back the
+    files of the tiles a window touches, so memory follows a window, not the scan. The caller
+    owns *folder* (and removes it).
     """
 
-    def __init__(self, points, grid, tile: int):
+    RECORD = np.dtype([("x", "<f8"), ("y", "<f8"), ("z", "<f8")])
+
+    def __init__(self, folder, grid, tile: int, keys):
+        self.folder, self.grid, self.tile = Path(folder), grid, int(tile)
+        self.ntc = -(-grid.width // self.tile)
+        self.keys = np.asarray(keys, dtype=np.int64)
+        self.points = 0
+
+    def _path(self, key) -> Path:
+        return self.folder / f"{int(key)}.xyz"
+
+    def add(self, x, y, z) -> None:
+        """Append points (x, y, z in m, grid CRS) to their tiles' files, in the order given."""
         from hydrorisk_gis.ops.surface import cell_indices
 
-        self.grid, self.tile, self.ntc = grid, tile, -(-grid.width // tile)
-        row, col, flat = cell_indices(points.x_m, points.y_m, grid)
-        key = np.where(flat >= 0, (row // tile) * self.ntc + col // tile, -1)
+        row, col, flat = cell_indices(x, y, self.grid)
+        key = np.where(flat >= 0, (row // self.tile) * self.ntc + col // self.tile, -1)
         del row, col, flat
-        order = np.argsort(key, kind="stable")
-        self.key = key[order]
-        del key
-        arrays = []
-        for a in (points.x_m, points.y_m, points.z_m):
-            a = np.asarray(a)
-            if a.flags.writeable and a.flags.c_contiguous:
-                a[:] = a[order]
-            else:
-                a = a[order]
-            arrays.append(a)
-        self.x, self.y, self.z = arrays
+        pos = np.searchsorted(self.keys, key)
+        kept = (key >= 0) & (pos < self.keys.size)
+        kept[kept] = self.keys[pos[kept]] == key[kept]
+        idx = np.flatnonzero(kept)
+        idx = idx[np.argsort(key[idx], kind="stable")]  # by tile, file order within a tile
+        if idx.size == 0:
+            return
+        key = key[idx]
+        rec = np.empty(idx.size, dtype=self.RECORD)
+        rec["x"], rec["y"], rec["z"] = np.asarray(x)[idx], np.asarray(y)[idx], np.asarray(z)[idx]
+        cuts = np.flatnonzero(np.diff(key)) + 1
+        for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, key.size]):
+            with open(self._path(key[lo]), "ab") as f:
+                rec[lo:hi].tofile(f)
+        self.points += int(idx.size)
+
+    def _read(self, key) -> np.ndarray:
+        path = self._path(key)
+        return np.fromfile(path, dtype=self.RECORD) if path.exists() else np.zeros(0, dtype=self.RECORD)
 
     def take(self, r0, c0, nr, nc):
-        """x, y, z (m) of the points in rows r0..r0+nr, columns c0..c0+nc (any span of <= 3 x 3 tiles)."""
+        """x, y, z (m) of the points in rows r0..r0+nr, columns c0..c0+nc (any span of <= 3 x 3
+        tiles): the tiles in key order, each in the order its points were added."""
         from hydrorisk_gis.ops.surface import cell_indices
 
         t = self.tile
-        picks = []
-        for ti in range(max(r0, 0) // t, (r0 + nr - 1) // t + 1):
-            lo, hi = np.searchsorted(self.key, [ti * self.ntc + max(c0, 0) // t, ti * self.ntc + (c0 + nc - 1) // t + 1])
-            picks.append(np.arange(lo, hi))
-        idx = np.concatenate(picks) if picks else np.zeros(0, dtype=np.int64)
-        row, col, _ = cell_indices(self.x[idx], self.y[idx], self.grid)
-        sel = idx[(row >= r0) & (row < r0 + nr) & (col >= c0) & (col < c0 + nc)]
-        return self.x[sel], self.y[sel], self.z[sel]
+        parts = [self._read(ti * self.ntc + tj)
+                 for ti in range(max(r0, 0) // t, (r0 + nr - 1) // t + 1)
+                 for tj in range(max(c0, 0) // t, (c0 + nc - 1) // t + 1)]
+        rec = np.concatenate(parts) if parts else np.zeros(0, dtype=self.RECORD)
+        x, y = rec["x"], rec["y"]
+        row, col, _ = cell_indices(x, y, self.grid)
+        sel = (row >= r0) & (row < r0 + nr) & (col >= c0) & (col < c0 + nc)
+        return x[sel], y[sel], rec["z"][sel]
 
 
 class _RutStations:
@@ -419,7 +470,7 @@ class _RutStations:
         return deepest_per_cell(cells, vals, sub.shape), counted
 
 
-def _run_surface_tiles(fp: Footprint, t0, *, dem_paths, scan_paths, scan_crs, scan_classes, scan_dimension,
+def _run_surface_tiles(fp: Footprint, t0, spill_dir, *, dem_paths, scan_paths, scan_crs, scan_classes, scan_dimension,
                        scan_statistic, vertical_units, scan_vertical_units, fill_max_cells, mpd_raster,
                        default_mpd_mm, network, network_layer, pavement_polygons, pavement_polygons_layer,
                        straightedge_m, rut_half_width_m, seam_cells, offset_warn_m, tile_cells, outdir) -> dict:
@@ -427,7 +478,9 @@ def _run_surface_tiles(fp: Footprint, t0, *, dem_paths, scan_paths, scan_crs, sc
     scan points and rasters with a halo (:func:`tile_halo_cells`), fuses, measures MPD and ruts,
     and writes its cells (those outside the footprint as nodata); tiles off the footprint are
     neither read nor written (sparse GeoTIFFs). On the footprint every value is the one of the
-    whole-grid (``bbox``) run; the summary's statistics are over the footprint."""
+    whole-grid (``bbox``) run; the summary's statistics are over the footprint. The LAS/LAZ
+    points are binned by tile into *spill_dir* (:class:`SpilledPoints`, the tiles a window's
+    halo reaches only), so memory follows a tile and its halo, not the scan."""
     from hydrorisk_gis.io.rasters import TileWriter
     from hydrorisk_gis.ops.surface import measure_offset
 
@@ -444,12 +497,13 @@ def _run_surface_tiles(fp: Footprint, t0, *, dem_paths, scan_paths, scan_crs, sc
     log.info("road footprint: %d of %d tiles of %d cells (radius %.1f m), halo %d cells", len(windows), n_tiles,
              fp.tile_size, fp.radius_m, halo)
     warnings: list[str] = []
-    raster_scans, scan_info, points = _read_scans(scan_paths, grid, scan_crs, scan_classes, scan_dimension,
-                                                  scan_statistic, scan_vertical_units)
     index = None
-    if points is not None:
-        index = _PointIndex(points, grid, fp.tile_size)
-        del points
+    if any(Path(p).suffix.lower() in POINT_CLOUD_SUFFIXES for p in scan_paths):
+        index = SpilledPoints(spill_dir, grid, fp.tile_size, footprint_tile_keys(windows, grid, fp.tile_size, halo))
+    raster_scans, scan_info, _ = _read_scans(scan_paths, grid, scan_crs, scan_classes, scan_dimension,
+                                             scan_statistic, scan_vertical_units, spill=index)
+    if index is not None:
+        log.info("scan: %d points on the footprint's tiles binned by tile on disk", index.points)
     if not dem_paths:
         log.info("no --dem given: the surface is the scan alone")
     want_ruts = network is not None or pavement_polygons is not None
