@@ -85,8 +85,9 @@ class OperatingResult:
     pavement_mask: "np.ndarray | CellSet"
     segments: object
     summary: dict = field(default_factory=dict)
-    #: tiled run (``tile_size``): the travel-lane cells (rows, cols) and their band values
-    #: (name -> float32 array) instead of grid-sized ``bands``; ``pavement_mask`` is a :class:`CellSet`
+    #: tiled run (``tile_size``) without a ``tile_sink``: the travel-lane cells (rows, cols) and their band
+    #: values (name -> float32 array) instead of grid-sized ``bands``; ``pavement_mask`` is a :class:`CellSet`.
+    #: With a ``tile_sink`` the tiles went there: ``bands``, ``cells`` and ``pavement_mask`` are None
     cells: tuple | None = None
 
 
@@ -113,51 +114,97 @@ class CellSet:
     def sum(self) -> int:
         return int(self.flat.size)
 
+    def in_tile(self, r0: int, c0: int, nr: int, nc: int):
+        """(rows, cols, ones) of the set's cells in the window, relative to (r0, c0), row-major."""
+        lo = np.arange(r0, r0 + nr, dtype=np.int64) * self.width + c0
+        a, b = np.searchsorted(self.flat, lo), np.searchsorted(self.flat, lo + nc)
+        picked = np.concatenate([self.flat[i:j] for i, j in zip(a, b)] or [np.zeros(0, np.int64)])
+        return picked // self.width - r0, picked % self.width - c0, np.ones(picked.size, np.uint16)
+
     def any(self) -> bool:
         return self.flat.size > 0
+
+
+class BurntCells:
+    """Cells that *geometries* burn on *grid* (GDAL's rule, ``all_touched`` as given, counts added where
+    geometries overlap), rasterised one tile at a time on request: a mask whose memory is one tile.
+
+    :meth:`in_tile` of a window gives its burnt cells; windows that meet no geometry cost an STRtree query.
+    Each window is rasterised with one cell of pad each side, so a cell burns the same whatever the tiling.
+    """
+
+    def __init__(self, geometries, grid, *, all_touched: bool = True, tile_size: int = 256):
+        import shapely
+
+        self.geoms = [g for g in geometries if g is not None and not g.is_empty]
+        self.grid, self.all_touched, self.tile_size = grid, bool(all_touched), int(tile_size)
+        self.tree = shapely.STRtree(self.geoms) if self.geoms else None
+
+    def tile_range(self):
+        """(first row, row end, first column, column end) of the tiles that may hold burnt cells."""
+        import shapely
+
+        if self.tree is None:
+            return 0, 0, 0, 0
+        t, ts, grid = self.grid.transform, self.tile_size, self.grid
+        w, s, e, n = shapely.total_bounds(self.geoms)
+        ra = max(0, int(math.floor((t.f - n) / -t.e)) // ts * ts)
+        rb = min(grid.height, int(math.ceil((t.f - s) / -t.e)))
+        ca = max(0, int(math.floor((w - t.c) / t.a)) // ts * ts)
+        cb = min(grid.width, int(math.ceil((e - t.c) / t.a)))
+        return ra, rb, ca, cb
+
+    def in_tile(self, r0: int, c0: int, nr: int, nc: int):
+        """(rows, cols, counts) of the burnt cells of the window, rows and columns relative to (r0, c0),
+        row-major."""
+        import shapely
+        from rasterio.enums import MergeAlg
+        from rasterio.features import rasterize
+        from rasterio.transform import Affine
+
+        empty = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.uint16)
+        if self.tree is None:
+            return empty
+        t = self.grid.transform
+        box = shapely.box(t.c + c0 * t.a, t.f + (r0 + nr) * t.e, t.c + (c0 + nc) * t.a, t.f + r0 * t.e)
+        hit = self.tree.query(box, predicate="intersects")
+        if hit.size == 0:
+            return empty
+        # one cell of pad each side: GDAL's all-touched rule differs at a window's own edge
+        burnt = rasterize(((self.geoms[i], 1) for i in sorted(hit)), out_shape=(nr + 2, nc + 2),
+                          transform=t * Affine.translation(c0 - 1, r0 - 1), fill=0, all_touched=self.all_touched,
+                          dtype="uint16", merge_alg=MergeAlg.add)[1:-1, 1:-1]
+        rr, cc = np.nonzero(burnt)
+        return rr.astype(np.int64), cc.astype(np.int64), burnt[rr, cc]
+
+    def tiles(self):
+        """(r0, c0, rows, cols, counts) of every tile with burnt cells, row-major; rows and cols of the grid."""
+        ra, rb, ca, cb = self.tile_range()
+        for r0 in range(ra, rb, self.tile_size):
+            nr = min(self.tile_size, self.grid.height - r0)
+            for c0 in range(ca, cb, self.tile_size):
+                nc = min(self.tile_size, self.grid.width - c0)
+                rr, cc, counts = self.in_tile(r0, c0, nr, nc)
+                if rr.size:
+                    yield r0, c0, rr + r0, cc + c0, counts
+
+    def any(self) -> bool:
+        """Whether any cell burns (stops at the first tile that has one)."""
+        return next(iter(self.tiles()), None) is not None
 
 
 def candidate_cells(geometries, grid, *, tile_size: int = 256, all_touched: bool = True):
     """(rows, cols, burn counts) of the cells the *geometries* burn, rasterised tile by tile, row-major.
 
     Only the tiles of *tile_size* cells that meet a geometry are rasterised (GDAL's rule,
-    ``all_touched`` as given, counts added where geometries overlap), so memory follows the
-    geometries, not the grid.
+    ``all_touched`` as given, counts added where geometries overlap; :class:`BurntCells`), so
+    memory follows the geometries, not the grid.
     """
-    import shapely
-    from rasterio.enums import MergeAlg
-    from rasterio.features import rasterize
-    from rasterio.transform import Affine
-
-    geoms = [g for g in geometries if g is not None and not g.is_empty]
-    rows, cols, counts = [], [], []
-    if geoms:
-        tree = shapely.STRtree(geoms)
-        t = grid.transform
-        w, s, e, n = shapely.total_bounds(geoms)
-        ra = max(0, int(math.floor((t.f - n) / -t.e)) // tile_size * tile_size)
-        rb = min(grid.height, int(math.ceil((t.f - s) / -t.e)))
-        ca = max(0, int(math.floor((w - t.c) / t.a)) // tile_size * tile_size)
-        cb = min(grid.width, int(math.ceil((e - t.c) / t.a)))
-        for r0 in range(ra, rb, tile_size):
-            nr = min(tile_size, grid.height - r0)
-            for c0 in range(ca, cb, tile_size):
-                nc = min(tile_size, grid.width - c0)
-                box = shapely.box(t.c + c0 * t.a, t.f + (r0 + nr) * t.e, t.c + (c0 + nc) * t.a, t.f + r0 * t.e)
-                hit = tree.query(box, predicate="intersects")
-                if hit.size == 0:
-                    continue
-                # one cell of pad each side: GDAL's all-touched rule differs at a window's own edge
-                burnt = rasterize(((geoms[i], 1) for i in sorted(hit)), out_shape=(nr + 2, nc + 2),
-                                  transform=t * Affine.translation(c0 - 1, r0 - 1), fill=0, all_touched=all_touched,
-                                  dtype="uint16", merge_alg=MergeAlg.add)[1:-1, 1:-1]
-                rr, cc = np.nonzero(burnt)
-                rows.append(rr + r0)
-                cols.append(cc + c0)
-                counts.append(burnt[rr, cc])
-    if not rows:
+    parts = [(rr, cc, n) for _, _, rr, cc, n in
+             BurntCells(geometries, grid, all_touched=all_touched, tile_size=tile_size).tiles()]
+    if not parts:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.uint16)
-    rows, cols, counts = np.concatenate(rows), np.concatenate(cols), np.concatenate(counts)
+    rows, cols, counts = (np.concatenate(a) for a in zip(*parts))
     order = np.lexsort((cols, rows))
     return rows[order].astype(np.int64), cols[order].astype(np.int64), counts[order]
 
@@ -436,8 +483,8 @@ def operating_conditions(roads, grid, *, traffic: str = "right", segment_length_
                          curvature_window_m: float = 30.0, directional_split: float = 0.5,
                          surface_codes: dict | None = None, chunk_cells: int = 2_000_000,
                          network_name: str = "network", surface_name: str = "surface",
-                         pavement_mask: "np.ndarray | CellSet | None" = None,
-                         surface_valid=None, tile_size: int | None = None) -> OperatingResult:
+                         pavement_mask: "np.ndarray | CellSet | BurntCells | None" = None,
+                         surface_valid=None, tile_size: int | None = None, tile_sink=None) -> OperatingResult:
     """Rasterise road centrelines into per-cell operating conditions.
 
     Parameters
@@ -470,6 +517,8 @@ def operating_conditions(roads, grid, *, traffic: str = "right", segment_length_
         The pavement footprint (e.g. rasterised pavement polygons).  When given it is
         the output ``pavement_mask`` and travel-lane cells outside it are left out;
         otherwise the footprint is the lanes plus paved shoulders of the centrelines.
+        A :class:`CellSet` or :class:`BurntCells` (e.g. the polygons' cells, burnt tile by
+        tile) may stand for the array.
     surface_valid : ndarray (H, W) of bool, optional
         Cells where the surface has a height.  Network parts off the grid or over cells
         without a height are reported (count, length, extent: one warning and
@@ -478,9 +527,17 @@ def operating_conditions(roads, grid, *, traffic: str = "right", segment_length_
         path over valid cells); default: the whole grid is valid. A callable
         ``(x, y) -> bool array`` (points in the grid CRS) may stand for the array.
     tile_size : int, optional
-        Tiled run: the candidate cells are rasterised tile by tile and no array of grid
-        size is made; the result has ``cells`` instead of ``bands`` and a :class:`CellSet`
-        pavement mask (*pavement_mask* may be one). Default: whole-grid arrays.
+        Tiled run: the tiles of *tile_size* cells are visited in row-major order over the
+        whole grid; each tile's candidate cells are burnt, evaluated and handed on, and no
+        array of grid size or of all the cells is made (memory is one tile; a cell's values
+        do not depend on the tiling). Without *tile_sink* the result has ``cells`` instead of
+        ``bands`` and a :class:`CellSet` pavement mask. Default: whole-grid arrays.
+    tile_sink : callable, optional
+        With *tile_size*: called for every tile of the grid, in row-major order, as
+        ``tile_sink(r0, c0, nr, nc, (pave_rows, pave_cols), (rows, cols, values))`` (grid rows
+        and columns; *values* name -> float32 of :data:`OPERATING_BANDS`, None when the tile
+        has no candidate cell); the result then has neither ``bands`` nor ``cells`` and its
+        ``pavement_mask`` is None.
 
     Returns
     -------
@@ -542,20 +599,22 @@ def operating_conditions(roads, grid, *, traffic: str = "right", segment_length_
     reach = np.maximum(np.abs(layout["pave_lo"]), np.abs(layout["pave_hi"]))
     margin = grid.resolution_m + 0.5 * sample_spacing_m
     buffers = shapely.buffer(geoms, reach + margin, cap_style="flat", join_style="round")
-    # burn counts: where two or more buffers overlap, another centreline may hold a cell its nearest does not
-    if tile_size:
-        rows, cols, burns = candidate_cells(buffers, grid, tile_size=int(tile_size))
-        shared = burns >= 2
-        del burns
-    else:
-        candidates = rasterize(((g, 1) for g in buffers if not g.is_empty), out_shape=grid.shape, transform=t,
-                               fill=0, all_touched=True, dtype="uint16", merge_alg=MergeAlg.add)
-        rows, cols = np.nonzero(candidates)
-        shared = candidates[rows, cols] >= 2
-        del candidates
-    n_candidates = rows.size
-    log.info("operating: %d line parts, %d centreline samples, %d candidate cells of %d", n_parts, n_samples,
-             n_candidates, grid.width * grid.height)
+
+    # ---- sections and per-part values (everything a cell's values need besides its nearest sample)
+    section_counts = np.array([section_bounds(L, segment_length_m).size - 1 for L in length], dtype=np.int64)
+    slots_per_part = layout["n_r"] + layout["n_l"]
+    part_offset = np.r_[0, np.cumsum(slots_per_part * section_counts)[:-1]]
+    total_ids = int((slots_per_part * section_counts).sum())
+    if total_ids >= MAX_SEGMENT_ID:
+        raise InvalidArgumentError(
+            f"{total_ids} sections exceed the {MAX_SEGMENT_ID} a float32 band can number exactly; "
+            "increase --segment-length-m or split the network into regions"
+        )
+    station_start = (roads["station_start_m"].to_numpy(float) if "station_start_m" in roads.columns
+                     else np.zeros(n_parts))
+    codes = surface_code_table(set(roads["surface_type"]), surface_codes)
+    part_code = np.array([codes[s] for s in roads["surface_type"]], dtype=float)
+    speed = roads["speed_kmh"].to_numpy(float)
 
     tree = cKDTree(np.column_stack([sample_x, sample_y]))
     sample_tx, sample_ty = np.cos(sample_h), np.sin(sample_h)
@@ -573,146 +632,211 @@ def operating_conditions(roads, grid, *, traffic: str = "right", segment_length_
                   & (offset >= pave_lo[piece]) & (offset <= pave_hi[piece]))
         return inside, dx * dx + dy * dy, along, offset, station
 
-    cell_sample = np.full(n_candidates, -1, dtype=np.int64)
-    cell_along = np.zeros(n_candidates)
-    cell_offset = np.zeros(n_candidates)
-    cell_station = np.zeros(n_candidates)
     k_fallback = int(min(64, n_samples))
     fallback_bound = float(reach.max() + 2.0 * sample_spacing_m)
-    for start in range(0, n_candidates, chunk_cells):
-        sl = slice(start, min(start + chunk_cells, n_candidates))
-        px, py = _cell_centres(grid, rows[sl], cols[sl])
-        _, idx = tree.query(np.column_stack([px, py]), k=1, workers=-1)
-        inside, _, along, offset, station = evaluate(px, py, idx)
-        block_sample = np.where(inside, idx, -1)
-        block_along, block_offset, block_station = along, offset, station
-        # the nearest centreline does not contain these cells, and another one may: where buffers overlap,
-        # or where the cell lies outside the nearest line's own buffer (beyond its end, or farther out
-        # than its widest side) so that some other buffer made it a candidate
-        nearest = sample_piece[idx]
-        outside_own = ((station < -1e-6) | (station > length[nearest] + 1e-6)
-                       | (np.abs(offset) > reach[nearest] + 0.5 * margin))
-        redo = np.flatnonzero(~inside & (shared[sl] | outside_own))
-        for sub in range(0, redo.size if k_fallback > 1 else 0, 50_000):
-            r = redo[sub:sub + 50_000]
-            qx, qy = px[r], py[r]
-            dist, idx_k = tree.query(np.column_stack([qx, qy]), k=k_fallback, distance_upper_bound=fallback_bound,
-                                     workers=-1)
-            valid = np.isfinite(dist)
-            idx_k = np.where(valid, idx_k, 0)
-            ins, d2, al, of, st = evaluate(qx[:, None], qy[:, None], idx_k)
-            # judge each centreline by its own nearest sample only (the first of its samples in the
-            # distance-sorted neighbours), as for the nearest centreline
-            parts_k = np.where(valid, sample_piece[idx_k], -1)
-            order = np.argsort(parts_k, axis=1, kind="stable")
-            sorted_parts = np.take_along_axis(parts_k, order, axis=1)
-            first_sorted = np.ones_like(sorted_parts, dtype=bool)
-            first_sorted[:, 1:] = sorted_parts[:, 1:] != sorted_parts[:, :-1]
-            first = np.zeros_like(first_sorted)
-            np.put_along_axis(first, order, first_sorted, axis=1)
-            ins &= valid & first
-            best = np.argmin(np.where(ins, d2, np.inf), axis=1)
-            pick = np.arange(r.size)
-            found = ins[pick, best]
-            block_sample[r] = np.where(found, idx_k[pick, best], -1)
-            block_along[r] = al[pick, best]
-            block_offset[r] = of[pick, best]
-            block_station[r] = st[pick, best]
-        cell_sample[sl] = block_sample
-        cell_along[sl] = block_along
-        cell_offset[sl] = block_offset
-        cell_station[sl] = block_station
 
-    paved = cell_sample >= 0
-    rows, cols = rows[paved], cols[paved]
-    idx = cell_sample[paved]
-    along, offset, station = cell_along[paved], cell_offset[paved], cell_station[paved]
-    piece = sample_piece[idx]
-    if isinstance(pavement_mask, CellSet):
-        given_mask = pavement_mask
-    elif pavement_mask is not None:
+    def containing_sample(rows, cols, shared):
+        """Per candidate cell: the nearest sample of the nearest centreline whose footprint holds it (-1: none),
+        and the cell's along-sample, offset and station (m). Each cell's answer is its own (any batching)."""
+        n_cells = rows.size
+        cell_sample = np.full(n_cells, -1, dtype=np.int64)
+        cell_along = np.zeros(n_cells)
+        cell_offset = np.zeros(n_cells)
+        cell_station = np.zeros(n_cells)
+        for start in range(0, n_cells, chunk_cells):
+            sl = slice(start, min(start + chunk_cells, n_cells))
+            px, py = _cell_centres(grid, rows[sl], cols[sl])
+            _, idx = tree.query(np.column_stack([px, py]), k=1, workers=-1)
+            inside, _, along, offset, station = evaluate(px, py, idx)
+            block_sample = np.where(inside, idx, -1)
+            block_along, block_offset, block_station = along, offset, station
+            # the nearest centreline does not contain these cells, and another one may: where buffers overlap,
+            # or where the cell lies outside the nearest line's own buffer (beyond its end, or farther out
+            # than its widest side) so that some other buffer made it a candidate
+            nearest = sample_piece[idx]
+            outside_own = ((station < -1e-6) | (station > length[nearest] + 1e-6)
+                           | (np.abs(offset) > reach[nearest] + 0.5 * margin))
+            redo = np.flatnonzero(~inside & (shared[sl] | outside_own))
+            for sub in range(0, redo.size if k_fallback > 1 else 0, 50_000):
+                r = redo[sub:sub + 50_000]
+                qx, qy = px[r], py[r]
+                dist, idx_k = tree.query(np.column_stack([qx, qy]), k=k_fallback,
+                                         distance_upper_bound=fallback_bound, workers=-1)
+                valid = np.isfinite(dist)
+                idx_k = np.where(valid, idx_k, 0)
+                ins, d2, al, of, st = evaluate(qx[:, None], qy[:, None], idx_k)
+                # judge each centreline by its own nearest sample only (the first of its samples in the
+                # distance-sorted neighbours), as for the nearest centreline
+                parts_k = np.where(valid, sample_piece[idx_k], -1)
+                order = np.argsort(parts_k, axis=1, kind="stable")
+                sorted_parts = np.take_along_axis(parts_k, order, axis=1)
+                first_sorted = np.ones_like(sorted_parts, dtype=bool)
+                first_sorted[:, 1:] = sorted_parts[:, 1:] != sorted_parts[:, :-1]
+                first = np.zeros_like(first_sorted)
+                np.put_along_axis(first, order, first_sorted, axis=1)
+                ins &= valid & first
+                best = np.argmin(np.where(ins, d2, np.inf), axis=1)
+                pick = np.arange(r.size)
+                found = ins[pick, best]
+                block_sample[r] = np.where(found, idx_k[pick, best], -1)
+                block_along[r] = al[pick, best]
+                block_offset[r] = of[pick, best]
+                block_station[r] = st[pick, best]
+            cell_sample[sl] = block_sample
+            cell_along[sl] = block_along
+            cell_offset[sl] = block_offset
+            cell_station[sl] = block_station
+        return cell_sample, cell_along, cell_offset, cell_station
+
+    # running totals over the batches of cells (the whole grid, or tile by tile)
+    max_lanes = int(max(layout["n_r"].max(initial=0), layout["n_l"].max(initial=0)))
+    totals = {"candidates": 0, "paved": 0, "given": 0, "lanes": 0}
+    lane_key_counts = np.zeros(2 * (max_lanes + 1), dtype=np.int64)
+    piece_cells = np.zeros(n_parts, dtype=np.int64)
+    cells_per_segment = np.zeros(total_ids + 1, dtype=np.int64)
+
+    def lane_cells(rows, cols, shared, in_given):
+        """(paved rows, cols), (lane rows, cols, values) of a batch of candidate cells; *in_given*
+        (rows, cols) -> bool is the given pavement mask (None: the lanes and shoulders are the pavement)."""
+        totals["candidates"] += int(rows.size)
+        sample, along, offset, station = containing_sample(rows, cols, shared)
+        paved = sample >= 0
+        rows, cols = rows[paved], cols[paved]
+        idx = sample[paved]
+        along, offset, station = along[paved], offset[paved], station[paved]
+        piece = sample_piece[idx]
+        totals["paved"] += int(rows.size)
+        pave = (rows, cols)
+        in_lane = (offset >= layout["lane_lo"][piece]) & (offset <= layout["lane_hi"][piece])
+        if in_given is not None:
+            in_lane &= in_given(rows, cols)
+        rows, cols, idx, along, offset, station, piece = (a[in_lane] for a in (rows, cols, idx, along, offset,
+                                                                                 station, piece))
+        station = np.clip(station, 0.0, length[piece])
+
+        # linear interpolation of heading and curvature between the nearest sample and its neighbour
+        step = np.where(along >= 0, 1, -1)
+        neighbour = np.clip(idx + step, 0, n_samples - 1)
+        same = sample_piece[neighbour] == piece
+        gap = np.abs(sample_s[neighbour] - sample_s[idx])
+        frac = np.where(same & (gap > 0), np.clip(np.abs(along) / np.where(gap > 0, gap, 1.0), 0.0, 1.0), 0.0)
+        heading = sample_h[idx] + frac * (sample_h[neighbour] - sample_h[idx])
+        kappa_c = sample_k[idx] + frac * (sample_k[neighbour] - sample_k[idx])
+        kappa_c = np.where(np.abs(kappa_c) < tangent_curvature_1_m, 0.0, kappa_c)
+
+        # lane group, index, direction and lane-centre offset
+        w = layout["lane_width"][piece]
+        group_r = offset < layout["split"][piece]
+        n_group = np.where(group_r, layout["n_r"][piece], layout["n_l"][piece])
+        depth = np.where(group_r, offset - layout["outer_r"][piece], layout["outer_l"][piece] - offset)
+        lane = np.clip(np.floor(depth / w).astype(np.int64) + 1, 1, n_group)
+        direction = np.where(group_r, layout["dir_r"][piece], layout["dir_l"][piece])
+        lane_centre = np.where(group_r, layout["outer_r"][piece] + (lane - 0.5) * w,
+                               layout["outer_l"][piece] - (lane - 0.5) * w)
+        kappa_lane = direction * _lane_curvature(kappa_c, lane_centre)
+
+        # segment ids: 1 + offset of the part + slot * sections + section
+        slot = np.where(group_r, lane - 1, layout["n_r"][piece] + lane - 1)
+        section = np.minimum(np.floor(station / segment_length_m).astype(np.int64), section_counts[piece] - 1)
+        segment_id = 1 + part_offset[piece] + slot * section_counts[piece] + section
+
+        totals["lanes"] += int(rows.size)
+        lane_key_counts[:] += np.bincount((direction > 0).astype(np.int64) * (max_lanes + 1) + lane,
+                                          minlength=lane_key_counts.size)
+        piece_cells[:] += np.bincount(piece, minlength=n_parts)
+        cells_per_segment[:] += np.bincount(segment_id, minlength=total_ids + 1)
+        values = {
+            "heading_x": direction * np.cos(heading), "heading_y": direction * np.sin(heading),
+            "curvature_1_m": kappa_lane, "speed_kmh": speed[piece], "lane_index": lane, "direction": direction,
+            "segment_id": segment_id, "surface_code": part_code[piece], "station_m": station_start[piece] + station,
+        }
+        return pave, (rows, cols, values)
+
+    given_mask = pavement_mask
+    if isinstance(given_mask, BurntCells) and not tile_size:
+        given_mask = CellSet.of(*candidate_cells(given_mask.geoms, grid, tile_size=given_mask.tile_size,
+                                                 all_touched=given_mask.all_touched)[:2], grid.width)
+    elif given_mask is not None and not isinstance(given_mask, (CellSet, BurntCells)):
         given_mask = np.asarray(pavement_mask).astype(bool)
         if given_mask.shape != grid.shape:
             raise GridMismatchError(f"pavement mask has shape {given_mask.shape}, the grid {grid.shape}")
-        pavement_mask = given_mask.astype(np.uint8)
-        if tile_size:
-            pavement_mask = CellSet.of(*np.nonzero(given_mask), grid.width)
-    else:
-        given_mask = None
-        if tile_size:
-            pavement_mask = CellSet.of(rows, cols, grid.width)
+    bands = cells = None
+    if tile_size:
+        # tile by tile in row-major order over the whole grid: memory is one tile's cells
+        ts = int(tile_size)
+        burner = BurntCells(buffers, grid, all_touched=True, tile_size=ts)
+        collected = [] if tile_sink is None else None
+        for r0 in range(0, grid.height, ts):
+            nr = min(ts, grid.height - r0)
+            for c0 in range(0, grid.width, ts):
+                nc = min(ts, grid.width - c0)
+                rr, cc, burns = burner.in_tile(r0, c0, nr, nc)
+                in_given = None
+                if given_mask is not None:
+                    gr, gc = _given_in_tile(given_mask, r0, c0, nr, nc)
+                    totals["given"] += int(gr.size)
+                    local = np.zeros((nr, nc), dtype=bool)
+                    local[gr, gc] = True
+                    in_given = lambda r, c, local=local, r0=r0, c0=c0: local[r - r0, c - c0]  # noqa: E731
+                if rr.size:
+                    pave, lane = lane_cells(rr + r0, cc + c0, burns >= 2, in_given)
+                else:
+                    pave, lane = (rr, cc), (rr, cc, None)
+                if given_mask is not None:
+                    pave = (gr + r0, gc + c0)
+                if lane[2] is not None:
+                    lane = (lane[0], lane[1], {name: np.asarray(lane[2][name]).astype(np.float32)
+                                               for name in OPERATING_BANDS})
+                if tile_sink is not None:
+                    tile_sink(r0, c0, nr, nc, pave, lane)
+                elif pave[0].size or lane[0].size:
+                    collected.append((pave, lane))
+        if tile_sink is None:
+            pr = np.concatenate([p[0] for p, _ in collected] or [np.zeros(0, np.int64)])
+            pc = np.concatenate([p[1] for p, _ in collected] or [np.zeros(0, np.int64)])
+            pavement_mask = CellSet.of(pr, pc, grid.width)
+            with_lanes = [lane for _, lane in collected if lane[2] is not None]
+            cells = (np.concatenate([lane[0] for lane in with_lanes] or [np.zeros(0, np.int64)]),
+                     np.concatenate([lane[1] for lane in with_lanes] or [np.zeros(0, np.int64)]),
+                     {name: np.concatenate([lane[2][name] for lane in with_lanes] or [np.zeros(0, np.float32)])
+                      for name in OPERATING_BANDS})
         else:
+            pavement_mask = None
+    else:
+        candidates = rasterize(((g, 1) for g in buffers if not g.is_empty), out_shape=grid.shape, transform=t,
+                               fill=0, all_touched=True, dtype="uint16", merge_alg=MergeAlg.add)
+        rows, cols = np.nonzero(candidates)
+        shared = candidates[rows, cols] >= 2
+        del candidates
+        if isinstance(given_mask, CellSet):
+            in_given = given_mask.lookup
+            totals["given"] = given_mask.sum()
+        elif given_mask is not None:
+            in_given = lambda r, c: given_mask[r, c]  # noqa: E731
+            totals["given"] = int(np.count_nonzero(given_mask))
+        else:
+            in_given = None
+        (p_rows, p_cols), (rows, cols, values) = lane_cells(rows.astype(np.int64), cols.astype(np.int64), shared,
+                                                            in_given)
+        if given_mask is None:
             pavement_mask = np.zeros(grid.shape, dtype=np.uint8)
-            pavement_mask[rows, cols] = 1
-
-    in_lane = (offset >= layout["lane_lo"][piece]) & (offset <= layout["lane_hi"][piece])
-    if isinstance(given_mask, CellSet):
-        in_lane &= given_mask.lookup(rows, cols)
-    elif given_mask is not None:
-        in_lane &= given_mask[rows, cols]
-    rows, cols, idx, along, offset, station, piece = (a[in_lane] for a in (rows, cols, idx, along, offset, station,
-                                                                             piece))
-    if rows.size == 0:
+            pavement_mask[p_rows, p_cols] = 1
+        elif isinstance(given_mask, CellSet):
+            pavement_mask = given_mask
+        else:
+            pavement_mask = given_mask.astype(np.uint8)
+        bands = {name: np.full(grid.shape, np.nan, dtype=np.float32) for name in OPERATING_BANDS}
+        for name in OPERATING_BANDS:
+            bands[name][rows, cols] = values[name]
+    n_candidates, n_lane_cells = totals["candidates"], totals["lanes"]
+    n_pavement = totals["given"] if given_mask is not None else totals["paved"]
+    log.info("operating: %d line parts, %d centreline samples, %d candidate cells of %d", n_parts, n_samples,
+             n_candidates, grid.width * grid.height)
+    if n_lane_cells == 0:
         raise GridMismatchError(
             f"no cell of {surface_name} falls on a travel lane of {network_name} (their bounds overlap in {crs_text} "
             "but the lanes miss the grid); check that the surface covers the roads"
         )
-    station = np.clip(station, 0.0, length[piece])
-
-    # linear interpolation of heading and curvature between the nearest sample and its neighbour
-    step = np.where(along >= 0, 1, -1)
-    neighbour = np.clip(idx + step, 0, n_samples - 1)
-    same = sample_piece[neighbour] == piece
-    gap = np.abs(sample_s[neighbour] - sample_s[idx])
-    frac = np.where(same & (gap > 0), np.clip(np.abs(along) / np.where(gap > 0, gap, 1.0), 0.0, 1.0), 0.0)
-    heading = sample_h[idx] + frac * (sample_h[neighbour] - sample_h[idx])
-    kappa_c = sample_k[idx] + frac * (sample_k[neighbour] - sample_k[idx])
-    kappa_c = np.where(np.abs(kappa_c) < tangent_curvature_1_m, 0.0, kappa_c)
-
-    # lane group, index, direction and lane-centre offset
-    w = layout["lane_width"][piece]
-    group_r = offset < layout["split"][piece]
-    n_group = np.where(group_r, layout["n_r"][piece], layout["n_l"][piece])
-    depth = np.where(group_r, offset - layout["outer_r"][piece], layout["outer_l"][piece] - offset)
-    lane = np.clip(np.floor(depth / w).astype(np.int64) + 1, 1, n_group)
-    direction = np.where(group_r, layout["dir_r"][piece], layout["dir_l"][piece])
-    lane_centre = np.where(group_r, layout["outer_r"][piece] + (lane - 0.5) * w,
-                           layout["outer_l"][piece] - (lane - 0.5) * w)
-    kappa_lane = direction * _lane_curvature(kappa_c, lane_centre)
-
-    # segment ids: 1 + offset of the part + slot * sections + section
-    section_counts = np.array([section_bounds(L, segment_length_m).size - 1 for L in length], dtype=np.int64)
-    slots_per_part = layout["n_r"] + layout["n_l"]
-    part_offset = np.r_[0, np.cumsum(slots_per_part * section_counts)[:-1]]
-    total_ids = int((slots_per_part * section_counts).sum())
-    if total_ids >= MAX_SEGMENT_ID:
-        raise InvalidArgumentError(
-            f"{total_ids} sections exceed the {MAX_SEGMENT_ID} a float32 band can number exactly; "
-            "increase --segment-length-m or split the network into regions"
-        )
-    slot = np.where(group_r, lane - 1, layout["n_r"][piece] + lane - 1)
-    section = np.minimum(np.floor(station / segment_length_m).astype(np.int64), section_counts[piece] - 1)
-    segment_id = 1 + part_offset[piece] + slot * section_counts[piece] + section
-
-    station_start = (roads["station_start_m"].to_numpy(float) if "station_start_m" in roads.columns
-                     else np.zeros(n_parts))
-    codes = surface_code_table(set(roads["surface_type"]), surface_codes)
-    part_code = np.array([codes[s] for s in roads["surface_type"]], dtype=float)
-    speed = roads["speed_kmh"].to_numpy(float)
-
-    values = {
-        "heading_x": direction * np.cos(heading), "heading_y": direction * np.sin(heading),
-        "curvature_1_m": kappa_lane, "speed_kmh": speed[piece], "lane_index": lane, "direction": direction,
-        "segment_id": segment_id, "surface_code": part_code[piece], "station_m": station_start[piece] + station,
-    }
-    cells = None
-    if tile_size:
-        bands = None
-        cells = (rows, cols, {name: np.asarray(values[name]).astype(np.float32) for name in OPERATING_BANDS})
-    else:
-        bands = {name: np.full(grid.shape, np.nan, dtype=np.float32) for name in OPERATING_BANDS}
-        for name in OPERATING_BANDS:
-            bands[name][rows, cols] = values[name]
 
     # ---- network parts outside the surface (off the grid, or over cells without a height)
     if callable(surface_valid):
@@ -728,7 +852,6 @@ def operating_conditions(roads, grid, *, traffic: str = "right", segment_length_
     outside = _outside_report(parts_samples, on_valid, length)
 
     # ---- segments
-    cells_per_segment = np.bincount(segment_id, minlength=total_ids + 1)
     segments = _segments_table(roads, parts_samples, layout, section_counts, part_offset, cells_per_segment,
                                segment_length_m=segment_length_m, tangent_curvature_1_m=tangent_curvature_1_m,
                                directional_split=directional_split, codes=codes, station_start=station_start,
@@ -747,12 +870,10 @@ def operating_conditions(roads, grid, *, traffic: str = "right", segment_length_
                       zip(segments["part_index"], segments["direction"], segments["lane_index"])}
     segments = segments.drop(columns="part_index")
 
-    max_lane = int(lane.max())
-    lane_key_counts = np.bincount((direction > 0).astype(np.int64) * (max_lane + 1) + lane,
-                                  minlength=2 * (max_lane + 1))
-    lane_keys = [(1 if key // (max_lane + 1) else -1, key % (max_lane + 1)) for key in np.flatnonzero(lane_key_counts)]
+    lane_keys = [(1 if key // (max_lanes + 1) else -1, key % (max_lanes + 1))
+                 for key in np.flatnonzero(lane_key_counts)]
     lane_counts = lane_key_counts[lane_key_counts > 0]
-    parts_with_cells = np.flatnonzero(np.bincount(piece, minlength=n_parts))
+    parts_with_cells = np.flatnonzero(piece_cells)
     summary = {
         "roads": int(roads["road_id"].nunique()),
         "line_parts": int(n_parts),
@@ -765,9 +886,9 @@ def operating_conditions(roads, grid, *, traffic: str = "right", segment_length_
         "cells": {
             "grid": int(grid.width * grid.height),
             "candidates": int(n_candidates),
-            "pavement": int(pavement_mask.sum()),
-            "travel_lanes": int(rows.size),
-            "shoulders": int(pavement_mask.sum() - rows.size),
+            "pavement": int(n_pavement),
+            "travel_lanes": int(n_lane_cells),
+            "shoulders": int(n_pavement - n_lane_cells),
         },
         "cells_per_lane": [
             {"direction": int(d), "lane_index": int(k), "cells": int(c)}
@@ -786,9 +907,19 @@ def operating_conditions(roads, grid, *, traffic: str = "right", segment_length_
         "pavement_mask": "given (pavement polygons)" if given_mask is not None else "lanes + shoulders",
         "time_s": round(time.perf_counter() - started, 3),
     }
-    log.info("operating: %d lane cells, %d shoulder cells, %d segments in %.1f s", rows.size,
+    log.info("operating: %d lane cells, %d shoulder cells, %d segments in %.1f s", n_lane_cells,
              summary["cells"]["shoulders"], len(segments), summary["time_s"])
     return OperatingResult(bands=bands, pavement_mask=pavement_mask, segments=segments, summary=summary, cells=cells)
+
+
+def _given_in_tile(given, r0, c0, nr, nc):
+    """(rows, cols) relative to (r0, c0) of the cells of a given pavement mask in a window: an array
+    (H, W), a :class:`CellSet` or a :class:`BurntCells`."""
+    if isinstance(given, np.ndarray):
+        rr, cc = np.nonzero(given[r0:r0 + nr, c0:c0 + nc])
+        return rr.astype(np.int64), cc.astype(np.int64)
+    rr, cc, _ = given.in_tile(r0, c0, nr, nc)
+    return rr, cc
 
 
 def _lane_curvature(kappa_c, offset_m):

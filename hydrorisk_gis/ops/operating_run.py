@@ -23,7 +23,7 @@ from hydrorisk_gis.io.network import (load_attribute_map, load_network_options, 
                                       read_pavement_polygons, resolve_network_options)
 from hydrorisk_gis.io.rasters import TileWriter, gdal_cache, open_raster, read_grid_spec, require_projected_metres
 from hydrorisk_gis.ops.centrelines import roads_from_polygons
-from hydrorisk_gis.ops.operating import OPERATING_BANDS, CellSet, candidate_cells, operating_conditions
+from hydrorisk_gis.ops.operating import OPERATING_BANDS, BurntCells, operating_conditions, surface_code_table
 
 #: GDAL block cache of the stage's reads and writes, MB
 GDAL_CACHE_MB = 64
@@ -118,9 +118,8 @@ def run_operating(*, network, surface, outdir, layer=None, polygons=None, polygo
         pavement = read_pavement_polygons(polygons, working_crs=grid.crs, layer=polygons_layer,
                                           attribute_map=merged if network is None else None,
                                           speed_units=speed_units, options=options, **widths)
-        # the cells whose centre lies in a polygon (GDAL's rule), tile by tile
-        rows, cols, _ = candidate_cells(pavement.polygons.geometry, grid, tile_size=TILE_CELLS, all_touched=False)
-        mask = CellSet.of(rows, cols, grid.width)
+        # the cells whose centre lies in a polygon (GDAL's rule), burnt tile by tile as the tiles are written
+        mask = BurntCells(pavement.polygons.geometry, grid, all_touched=False, tile_size=TILE_CELLS)
         if not mask.any():
             raise InvalidArgumentError(f"no cell centre of surface '{surface}' falls in a pavement polygon of "
                                        f"'{pavement.source}'; check that the surface covers the polygons")
@@ -129,14 +128,38 @@ def run_operating(*, network, surface, outdir, layer=None, polygons=None, polygo
                            speed_units=speed_units, options=options, **widths)
     else:
         net = roads_from_polygons(pavement)
-    result = operating_conditions(net.roads, grid, traffic=traffic, segment_length_m=segment_length_m,
-                                  tangent_curvature_1_m=tangent_curvature_1_m, sample_spacing_m=sample_spacing_m,
-                                  curvature_window_m=curvature_window_m, surface_codes=codes,
-                                  network_name=f"network '{net.source}'", surface_name=f"surface '{surface}'",
-                                  pavement_mask=mask, surface_valid=_valid_at(surface, grid),
-                                  tile_size=TILE_CELLS)
-
+    # the whole table now (the tags of the rasters, opened before the cells are computed); given again as the
+    # overrides it gives the same codes
+    codes = surface_code_table(set(net.roads["surface_type"]), codes)
+    surface_codes = {k: int(v) for k, v in sorted(codes.items(), key=lambda kv: kv[1])}
     outdir = Path(outdir)
+    tags = {"stage": "operating", "traffic": traffic, "tangent_curvature_1_m": tangent_curvature_1_m,
+            "surface_codes": json.dumps(surface_codes), "network": net.source}
+    with output_set() as written:
+        with _TileFiles(outdir, grid, surface, tags) as sink:
+            result = operating_conditions(net.roads, grid, traffic=traffic, segment_length_m=segment_length_m,
+                                          tangent_curvature_1_m=tangent_curvature_1_m,
+                                          sample_spacing_m=sample_spacing_m, curvature_window_m=curvature_window_m,
+                                          surface_codes=codes, network_name=f"network '{net.source}'",
+                                          surface_name=f"surface '{surface}'", pavement_mask=mask,
+                                          surface_valid=_valid_at(surface, grid), tile_size=TILE_CELLS,
+                                          tile_sink=sink.write)
+        written.extend(sink.paths)
+        summary = _summary(result, net, pavement, surface, options, network, t0)
+        vectors = [("segments.gpkg", "segments", result.segments)]
+        if network is None:
+            vectors.append(("centerlines.gpkg", "centerlines", net.roads))
+        for name, layer_name, frame in vectors:
+            path = outdir / name
+            with atomic_output(path) as tmp:
+                frame.to_file(tmp, layer=layer_name, driver="GPKG", engine="pyogrio")
+            written.append(path)
+        write_json(outdir / "operating.json", summary, default=str)
+    return summary
+
+
+def _summary(result, net, pavement, surface, options, network, t0) -> dict:
+    """The summary of ``operating.json``: the cells' counts and the inputs, options and outputs."""
     summary = dict(result.summary)
     summary.update({
         "network": net.source, "network_crs": net.source_crs, "surface": str(surface),
@@ -149,19 +172,6 @@ def run_operating(*, network, surface, outdir, layer=None, polygons=None, polygo
                     **({"centerlines": "centerlines.gpkg"} if network is None else {})},
         "time_s": round(time.perf_counter() - t0, 3),
     })
-    tags = {"stage": "operating", "traffic": traffic, "tangent_curvature_1_m": tangent_curvature_1_m,
-            "surface_codes": json.dumps(summary["surface_codes"]), "network": net.source}
-    with output_set() as written:
-        written.extend(_write_tiles(outdir, result, grid, surface, tags))
-        vectors = [("segments.gpkg", "segments", result.segments)]
-        if network is None:
-            vectors.append(("centerlines.gpkg", "centerlines", net.roads))
-        for name, layer_name, frame in vectors:
-            path = outdir / name
-            with atomic_output(path) as tmp:
-                frame.to_file(tmp, layer=layer_name, driver="GPKG", engine="pyogrio")
-            written.append(path)
-        write_json(outdir / "operating.json", summary, default=str)
     return summary
 
 
@@ -195,47 +205,51 @@ def _valid_at(surface, grid):
     return on_valid
 
 
-def _write_tiles(outdir, result, grid, surface, tags) -> list:
-    """pavement_mask.tif and operating.tif, block by block: every block where the surface has a height or
-    that holds a pavement or lane cell (0 / NaN off the pavement there); no other block is stored."""
-    from rasterio.windows import Window
+class _TileFiles:
+    """pavement_mask.tif and operating.tif written tile by tile as :func:`operating_conditions` hands the tiles
+    on (its ``tile_sink``, row-major): every tile where the surface has a height or that holds a pavement or
+    lane cell (0 / NaN off the pavement there); no other tile is stored (it reads as nodata)."""
 
-    rows, cols, values = result.cells
-    nbc = -(-grid.width // TILE_CELLS)
-    lane_block = (rows // TILE_CELLS) * nbc + cols // TILE_CELLS  # row-major cells: blocks sorted per block row
-    order = np.argsort(lane_block, kind="stable")
-    lane_block, rows, cols = lane_block[order], rows[order], cols[order]
-    values = {k: v[order] for k, v in values.items()}
-    pave = result.pavement_mask.flat
-    p_rows, p_cols = pave // grid.width, pave % grid.width
-    pave_block = (p_rows // TILE_CELLS) * nbc + p_cols // TILE_CELLS
-    order = np.argsort(pave_block, kind="stable")
-    pave_block, p_rows, p_cols = pave_block[order], p_rows[order], p_cols[order]
-    mask_tags = {**tags, "values": "1 = pavement (lanes and paved shoulders)"}
-    paths = [Path(outdir) / "pavement_mask.tif", Path(outdir) / "operating.tif"]
-    # a small block cache: each surface block is read once (GDAL's default, 5 % of RAM, would keep them all)
-    with gdal_cache(GDAL_CACHE_MB), open_raster(surface, what="surface raster (--surface)") as src, \
-            TileWriter(paths[0], [None], grid, dtype="uint8", nodata=255, tags=mask_tags) as w_mask, \
-            TileWriter(paths[1], list(OPERATING_BANDS), grid, dtype="float32", nodata=float("nan"),
-                       tags=tags) as w_op:
-        for r0 in range(0, grid.height, TILE_CELLS):
-            nr = min(TILE_CELLS, grid.height - r0)
-            for c0 in range(0, grid.width, TILE_CELLS):
-                nc = min(TILE_CELLS, grid.width - c0)
-                key = (r0 // TILE_CELLS) * nbc + c0 // TILE_CELLS
-                la, lb = np.searchsorted(lane_block, [key, key + 1])
-                pa, pb = np.searchsorted(pave_block, [key, key + 1])
-                if la == lb and pa == pb:
-                    z = src.read(1, window=Window(c0, r0, nc, nr), masked=True)
-                    if z.mask.all() or not np.isfinite(z.filled(np.nan).astype(np.float64)).any():
-                        continue
-                mask = np.zeros((nr, nc), dtype=np.uint8)
-                mask[p_rows[pa:pb] - r0, p_cols[pa:pb] - c0] = 1
-                w_mask.write(r0, c0, {None: mask})  # one unnamed band, as before
-                bands = {}
-                for name in OPERATING_BANDS:
-                    band = np.full((nr, nc), np.nan, dtype=np.float32)
-                    band[rows[la:lb] - r0, cols[la:lb] - c0] = values[name][la:lb]
-                    bands[name] = band
-                w_op.write(r0, c0, bands)
-    return paths
+    def __init__(self, outdir, grid, surface, tags):
+        self.paths = [Path(outdir) / "pavement_mask.tif", Path(outdir) / "operating.tif"]
+        self.grid, self.surface, self.tags = grid, surface, tags
+        self._stack = None
+
+    def __enter__(self):
+        from contextlib import ExitStack
+
+        mask_tags = {**self.tags, "values": "1 = pavement (lanes and paved shoulders)"}
+        with ExitStack() as stack:
+            # a small block cache: each surface block is read once (GDAL's default, 5 % of RAM, would keep them all)
+            stack.enter_context(gdal_cache(GDAL_CACHE_MB))
+            self._src = stack.enter_context(open_raster(self.surface, what="surface raster (--surface)"))
+            self._mask = stack.enter_context(TileWriter(self.paths[0], [None], self.grid, dtype="uint8", nodata=255,
+                                                        tags=mask_tags))
+            self._op = stack.enter_context(TileWriter(self.paths[1], list(OPERATING_BANDS), self.grid,
+                                                      dtype="float32", nodata=float("nan"), tags=self.tags))
+            self._stack = stack.pop_all()
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        return self._stack.__exit__(exc_type, exc, tb)
+
+    def write(self, r0, c0, nr, nc, pave, lane):
+        """Store one tile: *pave* (rows, cols) of its pavement cells, *lane* (rows, cols, values) of its lane
+        cells (grid rows and columns; values None or name -> float32)."""
+        from rasterio.windows import Window
+
+        (p_rows, p_cols), (rows, cols, values) = pave, lane
+        if p_rows.size == 0 and rows.size == 0:
+            z = self._src.read(1, window=Window(c0, r0, nc, nr), masked=True)
+            if z.mask.all() or not np.isfinite(z.filled(np.nan).astype(np.float64)).any():
+                return
+        mask = np.zeros((nr, nc), dtype=np.uint8)
+        mask[p_rows - r0, p_cols - c0] = 1
+        self._mask.write(r0, c0, {None: mask})  # one unnamed band, as before
+        bands = {}
+        for name in OPERATING_BANDS:
+            band = np.full((nr, nc), np.nan, dtype=np.float32)
+            if rows.size:
+                band[rows - r0, cols - c0] = values[name]
+            bands[name] = band
+        self._op.write(r0, c0, bands)
