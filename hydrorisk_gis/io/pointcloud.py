@@ -42,53 +42,23 @@ SHOWN_VALUES = 20
 
 
 @dataclass
-class ScanPoints:
-    """Selected scan points inside the working grid, in the grid CRS.
+class ScanRead:
+    """What :func:`iter_scan_chunks` read, filled in as it goes.
 
     Attributes
     ----------
-    x_m, y_m : ndarray float64
-        Easting / northing in the working CRS, m.
-    z_m : ndarray float64
-        Heights, m (vertical unit applied; datum unchanged).
     points_read : int
         Points in the file(s).
     points_selected : int
         Points passing the classification / dimension filter (anywhere).
+    points_on_grid : int
+        Selected points inside the working grid.
     crs : str
-        CRS of the scan (header or given), as text.
+        CRS of the scan (header or given), as text (the distinct texts of the files, ``"; "``-joined).
     crs_source : str
-        ``"header"`` or ``"given"``.
+        ``"header"`` or ``"given"`` (likewise joined).
     vertical_unit : str
-        Where the height unit came from.
-    """
-
-    x_m: np.ndarray
-    y_m: np.ndarray
-    z_m: np.ndarray
-    points_read: int = 0
-    points_selected: int = 0
-    crs: str = ""
-    crs_source: str = ""
-    vertical_unit: str = ""
-    files: list[str] = field(default_factory=list)
-
-    @property
-    def points_on_grid(self) -> int:
-        return int(self.x_m.size)
-
-
-@dataclass
-class ScanRead:
-    """What :func:`iter_scan_chunks` read, filled in as it goes (the fields of :class:`ScanPoints`
-    without the points).
-
-    Attributes
-    ----------
-    points_read, points_selected, points_on_grid : int
-        Points in the file(s), passing the filter (anywhere), and of those inside the grid.
-    crs, crs_source, vertical_unit : str
-        As :class:`ScanPoints` (the distinct texts of the files, ``"; "``-joined).
+        Where the height unit came from (likewise joined).
     files : list of str
         The files given.
     """
@@ -100,6 +70,24 @@ class ScanRead:
     crs_source: str = ""
     vertical_unit: str = ""
     files: list[str] = field(default_factory=list)
+
+
+@dataclass(kw_only=True)
+class ScanPoints(ScanRead):
+    """Selected scan points inside the working grid, in the grid CRS, with what was read
+    (the fields of :class:`ScanRead`).
+
+    Attributes
+    ----------
+    x_m, y_m : ndarray float64
+        Easting / northing in the working CRS, m.
+    z_m : ndarray float64
+        Heights, m (vertical unit applied; datum unchanged).
+    """
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    z_m: np.ndarray
 
 
 def _flag_values(value) -> list[str]:
@@ -238,8 +226,7 @@ def read_scan_points(paths, grid: GridSpec, *, crs=None, classes=None, dimension
         xs.append(x)
         ys.append(y)
         zs.append(z)
-    return ScanPoints(np.concatenate(xs), np.concatenate(ys), np.concatenate(zs), read.points_read,
-                      read.points_selected, read.crs, read.crs_source, read.vertical_unit, read.files)
+    return ScanPoints(x_m=np.concatenate(xs), y_m=np.concatenate(ys), z_m=np.concatenate(zs), **vars(read))
 
 
 def iter_scan_chunks(paths, grid: GridSpec, *, crs=None, classes=None, dimension=None,
