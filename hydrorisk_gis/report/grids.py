@@ -203,32 +203,54 @@ class BandReader:
         return Pooled(out, f_rows, f_cols)
 
     def _tile_stats(self, name: str) -> dict:
-        """:meth:`stats` over the footprint tiles: the cells gathered in row-major order, summed per
-        row block of the whole-grid stream (the same sum, to the bit)."""
-        flats, values = [], []
+        """:meth:`stats` over the footprint tiles, row block by row block of the whole-grid stream: each block's
+        finite cells gathered from the tiles that meet it, in row-major order, and summed (the same sum, to
+        the bit); memory is one row block's finite cells (at most about :data:`_STREAM_VALUES`), not the grid's.
+        """
+        import bisect
+
+        groups: dict[int, list] = {}
         for t in self.tiles:
-            v = self.window([name], t.r0, t.r0 + t.nr, t.c0, t.c0 + t.nc)[name]
-            ok = np.isfinite(v)
-            if ok.any():
-                rows, cols = np.nonzero(ok)
-                flats.append((rows + t.r0).astype(np.int64) * self.grid.width + (cols + t.c0))
-                values.append(v[ok])
-        if not flats:
+            groups.setdefault(t.r0, []).append(t)
+        starts = sorted(groups)
+        ends = [max(t.r0 + t.nr for t in groups[r]) for r in starts]
+        count, total, best = 0, 0.0, None  # best: (-value, row, col), the smallest is the first of the largest
+        box = None
+        for r0, r1 in self._row_blocks():
+            i = bisect.bisect_left(starts, r1)
+            first = i
+            while first > 0 and ends[first - 1] > r0:
+                first -= 1
+            pieces = []  # (row, first column, the row's finite values in the tile)
+            for g in starts[first:i]:
+                for t in sorted(groups[g], key=lambda t: t.c0):
+                    a0, a1 = max(r0, t.r0), min(r1, t.r0 + t.nr)
+                    if a0 >= a1:
+                        continue
+                    v = self.window([name], a0, a1, t.c0, t.c0 + t.nc)[name]
+                    ok = np.isfinite(v)
+                    if not ok.any():
+                        continue
+                    vals = v[ok]
+                    ends_row = np.cumsum(ok.sum(axis=1))
+                    for j in np.flatnonzero(np.diff(np.r_[0, ends_row])):
+                        pieces.append((a0 + int(j), t.c0, vals[(ends_row[j - 1] if j else 0):ends_row[j]]))
+                    rr, cc = np.nonzero(ok)
+                    k = int(np.argmax(vals))  # the first of the tile's largest, row-major
+                    here = (-float(vals[k]), a0 + int(rr[k]), t.c0 + int(cc[k]))
+                    best = here if best is None or here < best else best
+                    tile_box = (a0 + int(rr.min()), a0 + int(rr.max()) + 1, t.c0 + int(cc.min()),
+                                t.c0 + int(cc.max()) + 1)
+                    box = tile_box if box is None else (min(box[0], tile_box[0]), max(box[1], tile_box[1]),
+                                                        min(box[2], tile_box[2]), max(box[3], tile_box[3]))
+            if pieces:
+                pieces.sort(key=lambda p: (p[0], p[1]))
+                block = np.concatenate([p[2] for p in pieces])
+                total += float(block.sum())
+                count += int(block.size)
+        if count == 0:
             return {"count": 0, "mean": float("nan"), "max": float("nan"), "argmax": None, "bbox": None}
-        flat = np.concatenate(flats)
-        order = np.argsort(flat, kind="stable")
-        flat, vals = flat[order], np.concatenate(values)[order]
-        rows, cols = flat // self.grid.width, flat % self.grid.width
-        per_block = max(1, _STREAM_VALUES // max(1, self.grid.width))
-        edges = np.searchsorted(rows, np.arange(0, self.grid.height + per_block, per_block))
-        total = 0.0
-        for e0, e1 in zip(edges[:-1], edges[1:]):
-            if e1 > e0:
-                total += float(vals[e0:e1].sum())
-        i = int(np.argmax(vals))  # the first of the largest, in row-major order
-        return {"count": int(vals.size), "mean": total / vals.size, "max": float(vals[i]),
-                "argmax": (int(rows[i]), int(cols[i])),
-                "bbox": (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1)}
+        return {"count": count, "mean": total / count, "max": -best[0], "argmax": (best[1], best[2]), "bbox": box}
 
     def stats(self, name: str) -> dict:
         """Streamed statistics of one band: finite ``count``, ``mean``, ``max``, the first cell of the

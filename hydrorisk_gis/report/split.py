@@ -46,7 +46,9 @@ def _cache_mb(driver, other, n_bands: int, block_values: int) -> int:
     """GDAL cache (MiB, at least 64) for :func:`block_windows` over *driver* while *other* is read on the same windows.
 
     It holds the blocks of *driver* one window touches (a strip of all its bands, or the
-    tiles of the window) and one block row of *other*, whose blocks several windows share.
+    tiles of the window) and those of *other*: for a tiled *other* the tiles one window
+    meets (no two windows share them, so the cache follows the window, not the grid's
+    width); for a striped one a block row, whose strips several windows share.
     """
     bh, bw = driver.block_shapes[0]
     size = np.dtype(driver.dtypes[0]).itemsize
@@ -54,9 +56,15 @@ def _cache_mb(driver, other, n_bands: int, block_values: int) -> int:
         cols = min(driver.width, bw * max(1, block_values // (bh * bw * max(1, n_bands))))
         need = bh * cols * driver.count * size
     else:
+        cols = driver.width
         need = bh * driver.width * driver.count * size
-    obh, _ = other.block_shapes[0]
-    need += obh * other.width * other.count * np.dtype(other.dtypes[0]).itemsize
+    obh, obw = other.block_shapes[0]
+    osize = other.count * np.dtype(other.dtypes[0]).itemsize
+    if obw < other.width:  # tiled: the tiles of one window (one more each way when the tilings do not align)
+        need += (math.ceil(min(bh, other.height) / obh) + 1) * obh * min(other.width, (math.ceil(cols / obw) + 1)
+                                                                          * obw) * osize
+    else:
+        need += obh * other.width * osize
     return max(64, int(math.ceil(1.25 * need / 2 ** 20)))
 
 
