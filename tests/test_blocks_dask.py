@@ -399,3 +399,22 @@ def test_stage_tiles_bound_the_tile_not_the_row_block():
         assert {t.nr for row in plan for t in row[:1]} <= {rows, height % rows}
         assert plan[0][0].nc == min(cols, width)
         assert sum(t.nr * t.nc for row in plan for t in row) == height * width
+
+
+def test_with_blocks_finds_the_tiles_meeting_a_block_with_a_value(tmp_path):
+    rng = np.random.default_rng(3)
+    data = np.full((BW_BANDS, BW_ROWS, BW_COLS), np.nan, dtype=np.float32)
+    data[:, 10:20, 600:610] = rng.random((BW_BANDS, 10, 10))  # one value patch: block (0, 2) only
+    data[:, 290:295, 5:9] = 1.0  # and block (1, 0)
+    plan = plan_tiles(BW_ROWS, BW_COLS, block_rows=100, tile_cols=130)
+    flat = [t for row in plan for t in row]
+    path = tmp_path / "sparse.tif"
+    _block_writer_file(path, plan, [True] * len(flat), data, 1 << 30)
+    got = blocks.with_blocks(path, flat)
+    # brute force: a tile is kept iff one of the 256-cell blocks it overlaps holds a finite value
+    finite_blocks = {(by, bx) for by in range(2) for bx in range(3)
+                     if np.isfinite(data[:, by * 256:(by + 1) * 256, bx * 256:(bx + 1) * 256]).any()}
+    want = [any((by, bx) in finite_blocks for by in range(t.r0 // 256, (t.r0 + t.nr - 1) // 256 + 1)
+                for bx in range(t.c0 // 256, (t.c0 + t.nc - 1) // 256 + 1)) for t in flat]
+    assert finite_blocks == {(0, 2), (1, 0)}
+    assert got == want and any(want) and not all(want)

@@ -149,6 +149,29 @@ def occupied(path: str | Path, band: str | int, tiles: list[Tile]) -> list[bool]
     return out
 
 
+def with_blocks(path: str | Path, tiles: list[Tile]) -> list[bool]:
+    """Whether each tile meets a block that *path* holds on disk (read from the TIFF's block offsets).
+
+    A sparse GeoTIFF (``SPARSE_OK``, as potential.tif) leaves out the blocks never
+    written and those holding only nodata, so a tile meeting none of its blocks has no
+    value; nothing is decoded to find out. A file that is not sparse holds every block:
+    every tile is True. A kept tile may still hold no value (a block partly in it).
+    """
+    from hydrorisk_gis.io.rasters import open_raster
+
+    with open_raster(path) as src:
+        bh, bw = src.block_shapes[0]
+        present = {}
+
+        def has(by, bx):
+            if (by, bx) not in present:
+                present[(by, bx)] = bool(src.get_tag_item(f"BLOCK_OFFSET_{bx}_{by}", "TIFF", bidx=1))
+            return present[(by, bx)]
+
+        return [any(has(by, bx) for by in range(t.r0 // bh, (t.r0 + t.nr - 1) // bh + 1)
+                    for bx in range(t.c0 // bw, (t.c0 + t.nc - 1) // bw + 1)) for t in tiles]
+
+
 # --- schedulers ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)

@@ -48,7 +48,7 @@ from rasterio.windows import Window
 from hydrorisk_gis.errors import ConfigError, DataFileError, GridMismatchError, InvalidArgumentError
 from hydrorisk_gis.io.atomic import atomic_output
 from hydrorisk_gis.io.contracts import OPERATING, hp_band, mechanism_band, potential_band_names  # noqa: F401
-from hydrorisk_gis.io.rasters import (GridSpec, gtiff_profile, open_raster, read_grid_spec, require_projected_metres,
+from hydrorisk_gis.io.rasters import (GridSpec, gdal_cache, gtiff_profile, open_raster, read_grid_spec, require_projected_metres,
                                       require_same_grid)
 from hydrorisk_gis.kernels.friction import MECHANISMS, PEAK_SLIP_RATIO, WET_GRIP_MAX_MM
 
@@ -479,7 +479,7 @@ def evaluate_cells(cells: dict, inputs: PotentialInputs, *, detail: bool = False
 # --- potential.tif ------------------------------------------------------------------------
 
 def stage_profile(grid: GridSpec, count: int, *, fast: bool = False) -> dict:
-    """GeoTIFF profile of potential.tif (*fast*: ZSTD level 1) and risk.tif (deflate): float32, NaN
+    """GeoTIFF profile of potential.tif (*fast*: ZSTD level 1) and risk.tif (deflate level 1): float32, NaN
     nodata, 256 × 256 tiles (:func:`~hydrorisk_gis.io.rasters.gtiff_profile`), pixel-interleaved and
     sparse (a block off the lanes takes no disk).
 
@@ -487,7 +487,7 @@ def stage_profile(grid: GridSpec, count: int, *, fast: bool = False) -> dict:
     tile encoded once, and the bytes the same whatever the tiling, scheduler or cache.
     """
     profile = gtiff_profile(grid, count, dtype="float32", nodata=np.nan)
-    profile.update(SPARSE_OK="TRUE", INTERLEAVE="PIXEL")
+    profile.update(SPARSE_OK="TRUE", INTERLEAVE="PIXEL", ZLEVEL=1)  # level 1: twice as fast as 6, ~1 % larger
     if fast:  # work file with many bands: ZSTD level 1 writes ~2.5x faster than deflate at the same size
         profile.update(compress="zstd", zstd_level=1)
     return profile
@@ -556,6 +556,22 @@ def _absolute_paths(inputs: PotentialInputs) -> PotentialInputs:
                                 for w in inputs.wft_classes])
 
 
+def stage_cache_mb(*paths, tiles_in_flight: int = 4) -> int:
+    """GDAL block cache (MiB) for a per-cell stage reading *paths* tile by tile.
+
+    Enough for *tiles_in_flight* tasks each holding one decoded block of every band of
+    the widest of *paths* (a pixel-interleaved block of potential.tif's ~100 bands is
+    25-30 MiB), at least 64 MiB. GDAL's default (5 % of the RAM, 1.2 GB here) would keep
+    every block read, so a long corridor's stage would grow to it.
+    """
+    need = 0
+    for path in paths:
+        with open_raster(path) as src:
+            bh, bw = src.block_shapes[0]
+            need = max(need, bh * bw * src.count * np.dtype(src.dtypes[0]).itemsize)
+    return max(64, int(math.ceil(tiles_in_flight * need / 2 ** 20)))
+
+
 #: default tile width (columns) of the per-cell stages: tiles off the road are skipped
 DEFAULT_TILE_COLS = 512
 
@@ -613,7 +629,8 @@ def potential_raster(out_path: str | Path, inputs: PotentialInputs, *, block_row
     # absolute paths in the tasks: a worker of a remote scheduler need not share this process's folder
     # (the files must be on a file system it sees); the tag keeps the paths as given
     task = partial(potential_tile, _absolute_paths(inputs), grid, len(names))
-    with atomic_output(out_path) as tmp:
+    paths = [inputs.operating, inputs.surface, inputs.mpd] + [w.path for w in inputs.wft_classes if w.path is not None]
+    with atomic_output(out_path) as tmp, gdal_cache(stage_cache_mb(*paths)):
         with rasterio.open(tmp, "w", **stage_profile(grid, len(names), fast=True)) as dst:
             for i, name in enumerate(names, start=1):
                 dst.set_band_description(i, name)

@@ -29,11 +29,11 @@ import rasterio
 from hydrorisk_gis.errors import ConfigError, DataFileError, GridMismatchError, InvalidArgumentError
 from hydrorisk_gis.io.atomic import atomic_output, write_json
 from hydrorisk_gis.io.contracts import hp_band, mechanism_band, risk_band_names
-from hydrorisk_gis.io.rasters import GridSpec, open_raster, read_grid_spec, require_same_grid
+from hydrorisk_gis.io.rasters import GridSpec, gdal_cache, open_raster, read_grid_spec, require_same_grid
 from hydrorisk_gis.kernels.friction import MECHANISMS
 from hydrorisk_gis.kernels.sums import ExactSum
 from hydrorisk_gis.ops.potential import (DEFAULT_TILE_COLS, PotentialInputs, evaluate_cells, load_block,
-                                         read_potential_inputs, stage_profile)
+                                         read_potential_inputs, stage_cache_mb, stage_profile)
 
 log = logging.getLogger(__name__)
 
@@ -227,14 +227,14 @@ def risk_raster(out_path: str | Path, json_path: str | Path, *, potential: str |
     columns (0 = full width), each bounded to ~2²⁴ H_P values
     (:func:`~hydrorisk_gis.ops.blocks.stage_tiles`), run by *scheduler*
     (:class:`hydrorisk_gis.ops.blocks.Scheduler`, default threads with *workers*
-    threads); tiles without a potential are skipped, and the tiles are written block by
+    threads); tiles where potential.tif has no block (sparse) are skipped, and the tiles are written block by
     block (:class:`~hydrorisk_gis.ops.blocks.BlockWriter`). risk.tif is the same byte for
     byte, and risk.json's sums (exact, ``kernels.sums``) the same, whatever the
     scheduler, *workers* and *tile_cols*. *min_tile_cells* widens the tiles of short
     row blocks (:func:`hydrorisk_gis.ops.blocks.tile_columns`; the command passes
     :data:`~hydrorisk_gis.ops.blocks.MIN_TILE_CELLS`).
     """
-    from hydrorisk_gis.ops.blocks import BlockWriter, Scheduler, TileRunner, occupied, run_tiles, stage_tiles
+    from hydrorisk_gis.ops.blocks import BlockWriter, Scheduler, TileRunner, run_tiles, stage_tiles, with_blocks
 
     t0 = time.perf_counter()
     if rank_worst_by not in RANK_WORST_BY:
@@ -281,16 +281,18 @@ def risk_raster(out_path: str | Path, json_path: str | Path, *, potential: str |
         extra_index=tuple(pnames.index(b) + 1 for b in (f"min_pm_g__{primary}", "grade", "cross_slope")),
         scenarios=tuple(scenarios), n_vehicles=n_v, p_vehicle=tuple(p_vehicle), i_primary=scenarios.index(primary),
         out_names=tuple(out_names), worst_cells=worst_cells, rank_worst_by=rank_worst_by)
-    # tiles of at most ~16 M H_P values (128 MiB as float64) whatever the grid's width
+    # tiles of at most ~8 M H_P values (64 MiB as float64; a task holds a few arrays that size)
     blocks = stage_tiles(grid.height, grid.width, block_rows=block_rows, tile_cols=tile_cols,
-                         values_per_cell=n_s * n_v * n_w, max_values=1 << 24, min_cells=min_tile_cells)
-    keep = occupied(potential, spec.hp_index[0], [t for row in blocks for t in row])
+                         values_per_cell=n_s * n_v * n_w, max_values=1 << 23, min_cells=min_tile_cells)
+    # a tile is computed where potential.tif has a block (it is sparse off the lanes): no block is
+    # decoded to decide, and a tile whose blocks hold no potential gives nodata and adds nothing
+    keep = with_blocks(potential, [t for row in blocks for t in row])
     best: list[dict] = []  # the worst cells so far
     # exact sums: the means in risk.json do not follow the blocks, tiles or scheduler (kernels.sums)
     stats = {s: {"sum": ExactSum(), "max": 0.0, "sum_parts": [ExactSum() for _ in MECHANISMS], "max_film": 0.0}
              for s in scenarios}
     n_cells = 0
-    with atomic_output(out_path) as tmp:
+    with atomic_output(out_path) as tmp, gdal_cache(stage_cache_mb(potential)):
         with rasterio.open(tmp, "w", **stage_profile(grid, len(out_names))) as dst:
             for i, name in enumerate(out_names, start=1):
                 dst.set_band_description(i, name)
@@ -382,7 +384,7 @@ def worst_cell_details(best: list[dict], inputs: PotentialInputs, grid: GridSpec
     out = []
     for cand in best:
         row, col = cand["row"], cand["col"]
-        cells = load_block(inputs, grid, row, 1)
+        cells = load_block(inputs, grid, row, 1, col, 1)  # a cell's values do not follow its window
         j = np.flatnonzero(cells["cols"] == col)
         if j.size == 0:
             continue
