@@ -18,7 +18,7 @@ from conftest import write_geotiff
 from hydrorisk_gis.demo.scan import write_points
 from hydrorisk_gis.io.grid import working_grid
 from hydrorisk_gis.ops import surface_run
-from hydrorisk_gis.ops.surface_run import SpilledPoints, footprint_tile_keys, run_surface
+from hydrorisk_gis.ops.surface_run import SpilledPoints, footprint_tile_keys, median_of_histogram, run_surface
 
 E0, N0 = 500_000.0, 3_000_000.0
 LENGTH_M = 40.0
@@ -89,6 +89,36 @@ def test_footprint_tile_keys_are_the_tiles_the_halos_touch():
     rows, cols = np.nonzero(marked)
     want = np.unique((rows // tile) * (-(-grid.width // tile)) + cols // tile)
     assert np.array_equal(footprint_tile_keys(windows, grid, tile, halo), want)
+
+
+def test_median_of_histogram_equals_numpy_median():
+    """Points per cell kept as a histogram: the median is numpy's, odd and even counts, ties, one value."""
+    from hydrorisk_gis.ops.surface_run import _add_histogram
+
+    rng = np.random.default_rng(2)
+    for n in (1, 2, 3, 4, 7, 10, 1001, 5000):
+        values = rng.integers(1, rng.integers(2, 60), n)
+        hist = np.zeros(0, dtype=np.int64)
+        for part in np.array_split(values, 3):
+            hist = _add_histogram(hist, part)
+        assert np.array_equal(hist, np.bincount(values))
+        assert median_of_histogram(hist) == float(np.median(values))
+    assert median_of_histogram(_add_histogram(np.zeros(0, dtype=np.int64), [3, 4])) == 3.5
+
+
+def test_offset_from_differences_equals_offset_from_heights():
+    """The stage keeps DEM - scan per cell; the offset's median and MAD are those of the heights."""
+    from hydrorisk_gis.ops.surface import measure_offset
+
+    rng = np.random.default_rng(4)
+    dem = rng.normal(12.0, 3.0, 10_001)
+    scan = dem - rng.normal(0.03, 0.01, dem.size)
+    dem[::97] = np.nan
+    scan[::89] = np.nan
+    sel = np.isfinite(dem) & np.isfinite(scan)
+    want = measure_offset(dem, scan, np.ones(dem.size, dtype=bool), warn_m=0.02).as_dict()
+    got = measure_offset((dem - scan)[sel], np.float64(0.0), np.True_, warn_m=0.02).as_dict()
+    assert got == want and want["exceeds_threshold"]
 
 
 @pytest.fixture

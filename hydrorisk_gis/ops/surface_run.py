@@ -428,6 +428,42 @@ class SpilledPoints:
         return x[sel], y[sel], rec["z"][sel]
 
 
+def _add_histogram(hist: np.ndarray, values) -> np.ndarray:
+    """*hist* (hist[v] = how many of the values so far are v) with the non-negative integers *values* added."""
+    add = np.bincount(np.asarray(values, dtype=np.int64), minlength=hist.size)
+    add[:hist.size] += hist
+    return add
+
+
+def median_of_histogram(hist) -> float:
+    """:func:`numpy.median` of the non-negative integers whose histogram is *hist* (hist[v] = how
+    many are v), exactly: the middle value, or the mean of the two middle values, as float64."""
+    cum = np.cumsum(hist)
+    n = int(cum[-1])
+
+    def kth(k):  # the k-th smallest (0-based): the first value whose cumulative count exceeds k
+        return float(np.searchsorted(cum, k, side="right"))
+
+    return kth(n // 2) if n % 2 else (kth(n // 2 - 1) + kth(n // 2)) / 2.0
+
+
+class _ValueFile:
+    """float64 values appended to a raw file (a statistic's input kept out of memory until it is needed)."""
+
+    def __init__(self, path):
+        self.path, self.size = Path(path), 0
+
+    def add(self, values) -> None:
+        values = np.asarray(values, dtype=np.float64)
+        if values.size:
+            with open(self.path, "ab") as f:
+                values.tofile(f)
+            self.size += values.size
+
+    def read(self) -> np.ndarray:
+        return np.fromfile(self.path, dtype=np.float64) if self.size else np.zeros(0)
+
+
 class _RutStations:
     """Rut-profile stations of each centreline (every cell size, as :func:`rut_depth_raster`) and
     their centre points, to pick the profiles that reach a tile."""
@@ -510,7 +546,11 @@ def _run_surface_tiles(fp: Footprint, t0, spill_dir, *, dem_paths, scan_paths, s
     ruts = None
     dem_reports: dict = {}
     gridded_reports: dict = {}
-    counts, offsets_dem, offsets_scan, rut_values = [], [], [], []
+    # the summary's statistics over the footprint, in memory that does not grow with it: points per
+    # covered cell as a histogram, DEM - scan and rut depths as float64 files in the spill folder
+    count_hist = np.zeros(0, dtype=np.int64)
+    offsets = _ValueFile(Path(spill_dir) / "dem_minus_scan_m.f64")
+    rut_values = _ValueFile(Path(spill_dir) / "rut_depth_mm.f64")
     tally = {"measured": 0, "gap": 0, "covered": 0, "fused": 0, "profiles": 0, "rut_profiles": 0, "cells": 0,
              "scan_mpd": 0, "raster": 0, "default": 0}
     out = Path(outdir)
@@ -540,7 +580,7 @@ def _run_surface_tiles(fp: Footprint, t0, spill_dir, *, dem_paths, scan_paths, s
                 x, y, z = index.take(hr0, hc0, hr1 - hr0, hc1 - hc0)
                 scan_z, count = grid_points(x, y, z, sub, statistic=scan_statistic)
                 c = count[ir, ic][inside]
-                counts.append(c[c > 0])
+                count_hist = _add_histogram(count_hist, c[c > 0])
             if raster_scans:
                 gz, reps = _read_on(raster_scans, sub, read_raster_on_grid, vertical_units=scan_vertical_units,
                                     what="gridded scan", option="--scan-vertical-units")
@@ -560,8 +600,7 @@ def _run_surface_tiles(fp: Footprint, t0, spill_dir, *, dem_paths, scan_paths, s
             fused = fuse(dem_z, scan_filled, seam_cells=seam_cells)[ir, ic]
             m_own, s_own = measured[ir, ic] & inside, scan_z[ir, ic]
             both = m_own & np.isfinite(dem_own) & np.isfinite(s_own)
-            offsets_dem.append(dem_own[both])
-            offsets_scan.append(s_own[both])
+            offsets.add(dem_own[both] - s_own[both])
 
             mpd = np.full(own.shape, np.nan)
             source = np.full(own.shape, np.nan)
@@ -594,7 +633,7 @@ def _run_surface_tiles(fp: Footprint, t0, spill_dir, *, dem_paths, scan_paths, s
                 tally["rut_profiles"] += n_rut
             fused = np.where(inside, fused, np.nan)
             rut = np.where(inside, rut, np.nan)
-            rut_values.append(rut[np.isfinite(rut)])
+            rut_values.add(rut[np.isfinite(rut)])
             cov = np.where(inside, covered[ir, ic], 255).astype(np.uint8)
             gap = np.where(inside, gap_mask[ir, ic], 255).astype(np.uint8)
             tally["measured"] += int(m_own.sum())
@@ -613,14 +652,15 @@ def _run_surface_tiles(fp: Footprint, t0, spill_dir, *, dem_paths, scan_paths, s
         stack.close()  # commit the four rasters, then the summary
 
         cells = grid.width * grid.height
-        if counts and sum(c.size for c in counts):
-            scan_info["points_per_covered_cell_median"] = float(np.median(np.concatenate(counts)))
+        if count_hist.any():
+            scan_info["points_per_covered_cell_median"] = median_of_histogram(count_hist)
         if gridded_reports:
             scan_info["gridded_scans"] = [t.__dict__ for t in gridded_reports.values()]
         scan_info.update(cells_measured=tally["measured"], cells_gap_filled=tally["gap"],
                          coverage_percent=100.0 * tally["covered"] / cells)
-        d, s_ = np.concatenate(offsets_dem), np.concatenate(offsets_scan)
-        offset = measure_offset(d, s_, np.ones(d.shape, dtype=bool), warn_m=offset_warn_m)
+        d = offsets.read()  # DEM - scan per cell, as measure_offset forms it (d - 0 is d, bit for bit)
+        offset = measure_offset(d, np.float64(0.0), np.True_, warn_m=offset_warn_m)
+        del d
         if offset.exceeds:
             warnings.append(f"DEM - scan offset {offset.median_m:+.3f} m exceeds {offset_warn_m} m")
         mpd_info = {"default_mpd_mm": default_mpd_mm, "raster": mpd_raster, "iso_max_spacing_mm": 1.0,
@@ -630,7 +670,7 @@ def _run_surface_tiles(fp: Footprint, t0, spill_dir, *, dem_paths, scan_paths, s
             mpd_info["scan_profiles"] = tally["profiles"]
         rut_info = {"straightedge_m": straightedge_m, "half_width_m": rut_half_width_m,
                     "method": "ASTM E1703 straightedge on transverse profiles of the scan heights"}
-        rv = np.concatenate(rut_values) if rut_values else np.zeros(0)
+        rv = rut_values.read()
         if not want_ruts:
             rut_info["note"] = ("skipped: no --network or --pavement-polygons given (the transverse direction comes "
                                 "from the centrelines)")
