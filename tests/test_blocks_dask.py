@@ -418,3 +418,29 @@ def test_with_blocks_finds_the_tiles_meeting_a_block_with_a_value(tmp_path):
                 for bx in range(t.c0 // 256, (t.c0 + t.nc - 1) // 256 + 1)) for t in flat]
     assert finite_blocks == {(0, 2), (1, 0)}
     assert got == want and any(want) and not all(want)
+
+
+def test_hr_split_narrowed_to_lane_tiles_equals_the_whole_grid(site, tmp_path):
+    """report.split reads only the windows' columns that meet a lane tile: on the diagonal road, with
+    16-cell tiles, most windows are cut and some are skipped, and every sum is the same to the bit."""
+    from hydrorisk_gis.report.split import block_windows, wft_class_split_means
+
+    potential = tmp_path / "potential.tif"
+    potential_raster(potential, _inputs(site), block_rows=32, tile_cols=0)
+    with rasterio.open(site / "operating.tif") as src:
+        speed = src.read(4)
+    lanes = [t for row in plan_tiles(NROW, NCOL, block_rows=16, tile_cols=16) for t in row
+             if np.isfinite(speed[t.r0:t.r0 + t.nr, t.c0:t.c0 + t.nc]).any()]
+    assert 0 < len(lanes) < 0.8 * (-(-NROW // 16)) * (-(-NCOL // 16))  # the diagonal leaves tiles out
+    shares = {"car": 0.85, "bald": 0.15}
+    kw = dict(shares=shares, scenario="cornering", block_values=3000)
+    whole = wft_class_split_means(potential, site / "rain_classes.tif", **kw)
+    tiled = wft_class_split_means(potential, site / "rain_classes.tif", tiles=lanes, **kw)
+    with rasterio.open(potential) as src:
+        windows = list(block_windows(src, 3 * 2 + 3 + 3, 3000))
+    assert len(windows) > 4  # several windows, so the narrowing is exercised
+    assert tiled["cells"] == whole["cells"] > 1000
+    np.testing.assert_array_equal(tiled["means"], whole["means"])
+    # and the means are Eq. 14's terms by brute force: their sum over classes and mechanisms is the mean H_R
+    hr = _risk(site, potential, tmp_path, block_rows=256, tile_cols=0)["hydroplaning_risk"]["cornering"]["mean"]
+    assert float(np.sum(whole["means"])) == pytest.approx(hr, rel=1e-9)
