@@ -1,8 +1,8 @@
-"""The report's reads over the footprint tiles are bounded by a row block, and equal brute force.
+"""The report's statistics over the footprint tiles are streamed one tile at a time, and equal brute force.
 
 Brute force: numpy over the whole array (``nanmax``, the first of the largest in row-major order as
-``nanargmax``, the bounding box of the finite cells) and the whole-grid stream of
-:class:`~hydrorisk_gis.report.grids.BandReader` (the mean summed in the same order, to the bit). The
+``nanargmax``, the bounding box of the finite cells, the mean) and the same reader over every tile of
+the grid (the mean summed in the same order: the same floats, whatever order the tiles come in). The
 H_R split's GDAL cache: for a tiled second file it is the tiles of one window, the same for any
 width of grid (what keeps the report's memory off the corridor's length).
 """
@@ -21,9 +21,8 @@ from hydrorisk_gis.io.rasters import GridSpec, write_raster
 from hydrorisk_gis.ops.blocks import Tile
 
 
-@pytest.mark.parametrize("stream_rows", [37, 256, 300])
-def test_tile_stats_are_brute_force_with_ties_across_tiles(tmp_path, monkeypatch, stream_rows):
-    from hydrorisk_gis.report import grids
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tile_stats_are_brute_force_with_ties_across_tiles(tmp_path, seed):
     from hydrorisk_gis.report.grids import BandReader
 
     height, width, ts = 530, 900, 256
@@ -41,10 +40,9 @@ def test_tile_stats_are_brute_force_with_ties_across_tiles(tmp_path, monkeypatch
         road[r, c] = True
         values[r, c] = peak
     write_raster(tmp_path / "r.tif", {"hr": values.astype(np.float32)}, grid, nodata=float("nan"))
-    monkeypatch.setattr(grids, "_STREAM_VALUES", width * stream_rows)
     tiles = [Tile(0, r0, min(ts, height - r0), c0, min(ts, width - c0)) for r0 in range(0, height, ts)
              for c0 in range(0, width, ts) if road[r0:r0 + ts, c0:c0 + ts].any()]
-    rng.shuffle(tiles)  # any order of the tiles
+    np.random.default_rng(seed).shuffle(tiles)  # any order of the tiles
     whole = BandReader(tmp_path / "r.tif").stats("hr")
     tiled = BandReader(tmp_path / "r.tif", tiles=tiles).stats("hr")
     assert tiled == whole  # the same floats

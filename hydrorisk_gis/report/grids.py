@@ -9,7 +9,7 @@ quantity (WFT, H_R: a thin rut or a small hotspot stays visible, the map errs on
 side of risk) and the block's centre cell for flow directions.  Grids within the
 budget are read whole, as before (the demo's figures are unchanged).
 
-Means and maxima over the whole grid are streamed in row blocks.  A reader given the
+Means and maxima over the whole grid are streamed in 256-cell tiles.  A reader given the
 **footprint** of its file (``tiles``: the 256-cell tiles that hold every cell with
 data, :func:`hydrorisk_gis.ops.package.footprint` of the lanes' ``speed_kmh`` for the
 stage rasters computed on the lanes only) reads those tiles alone: the maps, maxima and
@@ -30,6 +30,9 @@ import numpy as np
 _STREAM_VALUES = 1 << 22
 #: An axis with fewer cells than this is not pooled (a long, narrow grid keeps its width).
 MIN_AXIS_CELLS = 512
+#: Tile edge (cells) of :meth:`BandReader.stats` over a whole grid: the footprint's tile
+#: (:data:`hydrorisk_gis.ops.package.FOOTPRINT_TILE`), so that both give the same sums.
+STATS_TILE = 256
 
 
 def decimation(height: int, width: int, max_cells: int | None) -> tuple[int, int]:
@@ -116,11 +119,6 @@ class BandReader:
             return {n: src.read(i, window=win, masked=True).astype(np.float64).filled(np.nan)
                     for n, i in zip(names, idx)}
 
-    def _row_blocks(self):
-        rows = max(1, _STREAM_VALUES // max(1, self.grid.width))
-        for r0 in range(0, self.grid.height, rows):
-            yield r0, min(self.grid.height, r0 + rows)
-
     def pooled(self, how: dict[str, str], f_rows: int, f_cols: int,
                window: tuple[int, int, int, int] | None = None) -> Pooled:
         """Bands pooled into f_rows × f_cols blocks; *how* maps each band to ``"max"`` or ``"centre"``.
@@ -202,81 +200,38 @@ class BandReader:
                     raise ValueError(f"unknown pooling {how[name]!r}")
         return Pooled(out, f_rows, f_cols)
 
-    def _tile_stats(self, name: str) -> dict:
-        """:meth:`stats` over the footprint tiles, row block by row block of the whole-grid stream: each block's
-        finite cells gathered from the tiles that meet it, in row-major order, and summed (the same sum, to
-        the bit); memory is one row block's finite cells (at most about :data:`_STREAM_VALUES`), not the grid's.
-        """
-        import bisect
+    def stats(self, name: str) -> dict:
+        """Statistics of one band, streamed tile by tile: finite ``count``, ``mean``, ``max``, the first cell of
+        the maximum ``argmax`` (row, col; row-major, as ``numpy.nanargmax``) and ``bbox`` (r0, r1, c0, c1) of
+        the finite cells (None when there is none).
 
-        groups: dict[int, list] = {}
-        for t in self.tiles:
-            groups.setdefault(t.r0, []).append(t)
-        starts = sorted(groups)
-        ends = [max(t.r0 + t.nr for t in groups[r]) for r in starts]
-        count, total, best = 0, 0.0, None  # best: (-value, row, col), the smallest is the first of the largest
-        box = None
-        for r0, r1 in self._row_blocks():
-            i = bisect.bisect_left(starts, r1)
-            first = i
-            while first > 0 and ends[first - 1] > r0:
-                first -= 1
-            pieces = []  # (row, first column, the row's finite values in the tile)
-            for g in starts[first:i]:
-                for t in sorted(groups[g], key=lambda t: t.c0):
-                    a0, a1 = max(r0, t.r0), min(r1, t.r0 + t.nr)
-                    if a0 >= a1:
-                        continue
-                    v = self.window([name], a0, a1, t.c0, t.c0 + t.nc)[name]
-                    ok = np.isfinite(v)
-                    if not ok.any():
-                        continue
-                    vals = v[ok]
-                    ends_row = np.cumsum(ok.sum(axis=1))
-                    for j in np.flatnonzero(np.diff(np.r_[0, ends_row])):
-                        pieces.append((a0 + int(j), t.c0, vals[(ends_row[j - 1] if j else 0):ends_row[j]]))
-                    rr, cc = np.nonzero(ok)
-                    k = int(np.argmax(vals))  # the first of the tile's largest, row-major
-                    here = (-float(vals[k]), a0 + int(rr[k]), t.c0 + int(cc[k]))
-                    best = here if best is None or here < best else best
-                    tile_box = (a0 + int(rr.min()), a0 + int(rr.max()) + 1, t.c0 + int(cc.min()),
-                                t.c0 + int(cc.max()) + 1)
-                    box = tile_box if box is None else (min(box[0], tile_box[0]), max(box[1], tile_box[1]),
-                                                        min(box[2], tile_box[2]), max(box[3], tile_box[3]))
-            if pieces:
-                pieces.sort(key=lambda p: (p[0], p[1]))
-                block = np.concatenate([p[2] for p in pieces])
-                total += float(block.sum())
-                count += int(block.size)
+        The tiles are the footprint's (``tiles``), else every :data:`STATS_TILE` tile of the grid, taken in
+        row-major order of the tiles: the mean is the sum of the tiles' sums in that order, so a reader with
+        the footprint and one without give the same floats (the tiles off the footprint hold no finite
+        cell), and memory is one tile whatever the grid's size.
+        """
+        if self.tiles is not None:
+            tiles = sorted(((t.r0, t.nr, t.c0, t.nc) for t in self.tiles), key=lambda t: (t[0], t[2]))
+        else:
+            ts, height, width = STATS_TILE, self.grid.height, self.grid.width
+            tiles = [(r0, min(ts, height - r0), c0, min(ts, width - c0)) for r0 in range(0, height, ts)
+                     for c0 in range(0, width, ts)]
+        count, total, best, box = 0, 0.0, None, None  # best: (-value, row, col), the least is the first largest
+        for r0, nr, c0, nc in tiles:
+            v = self.window([name], r0, r0 + nr, c0, c0 + nc)[name]
+            ok = np.isfinite(v)
+            if not ok.any():
+                continue
+            vals = v[ok]
+            count += int(vals.size)
+            total += float(vals.sum())
+            rr, cc = np.nonzero(ok)
+            k = int(np.argmax(vals))  # the first of the tile's largest, row-major
+            here = (-float(vals[k]), r0 + int(rr[k]), c0 + int(cc[k]))
+            best = here if best is None or here < best else best
+            tile_box = (r0 + int(rr.min()), r0 + int(rr.max()) + 1, c0 + int(cc.min()), c0 + int(cc.max()) + 1)
+            box = tile_box if box is None else (min(box[0], tile_box[0]), max(box[1], tile_box[1]),
+                                                min(box[2], tile_box[2]), max(box[3], tile_box[3]))
         if count == 0:
             return {"count": 0, "mean": float("nan"), "max": float("nan"), "argmax": None, "bbox": None}
         return {"count": count, "mean": total / count, "max": -best[0], "argmax": (best[1], best[2]), "bbox": box}
-
-    def stats(self, name: str) -> dict:
-        """Streamed statistics of one band: finite ``count``, ``mean``, ``max``, the first cell of the
-        maximum ``argmax`` (row, col; row-major, as ``numpy.nanargmax``) and ``bbox`` (r0, r1, c0, c1)
-        of the finite cells (None when there is none)."""
-        if self.tiles is not None:
-            return self._tile_stats(name)
-        count, total, best, arg = 0, 0.0, -np.inf, None
-        row_any = np.zeros(self.grid.height, dtype=bool)
-        col_any = np.zeros(self.grid.width, dtype=bool)
-        for r0, r1 in self._row_blocks():
-            values = self.window([name], r0, r1, 0, self.grid.width)[name]
-            ok = np.isfinite(values)
-            if not ok.any():
-                continue
-            row_any[r0:r1] = ok.any(axis=1)
-            col_any |= ok.any(axis=0)
-            count += int(ok.sum())
-            total += float(values[ok].sum())
-            masked = np.where(ok, values, -np.inf)
-            i = int(np.argmax(masked))
-            if masked.flat[i] > best:
-                best = float(masked.flat[i])
-                arg = (r0 + i // values.shape[1], i % values.shape[1])
-        if count == 0:
-            return {"count": 0, "mean": float("nan"), "max": float("nan"), "argmax": None, "bbox": None}
-        rows, cols = np.flatnonzero(row_any), np.flatnonzero(col_any)
-        return {"count": count, "mean": total / count, "max": best, "argmax": arg,
-                "bbox": (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)}
