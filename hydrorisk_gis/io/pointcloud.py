@@ -34,8 +34,10 @@ from hydrorisk_gis.io.crs import horizontal_crs, parse_crs, to_pyproj, vertical_
 
 log = logging.getLogger(__name__)
 
-#: points read per chunk
-CHUNK_POINTS = 2_000_000
+#: points read per chunk: about 200 bytes a point of transient arrays while a chunk is selected,
+#: reprojected and binned (1 M: ~450 MB peak of the demo's surface stage, set by its tiles, not by
+#: the read; 2 M: ~575 MB, set by the read; the same CPU time; straight corridor, 18 Dec 2026)
+CHUNK_POINTS = 1_000_000
 
 #: at most this many distinct values are listed in an empty-selection message
 SHOWN_VALUES = 20
