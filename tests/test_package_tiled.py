@@ -238,3 +238,47 @@ def test_hr_split_over_the_lanes_tiles_equals_the_whole_grid(tmp_path):
                                   block_values=5000, tiles=tiles)
     assert whole["cells"] == tiled["cells"] > 0
     np.testing.assert_array_equal(tiled["means"], whole["means"])
+
+
+def test_segment_cell_batches_hold_whole_sections_and_give_the_same_statistics(work):
+    """Batches of finished sections (tiles column by column) give the frame of all the cells at once."""
+    from hydrorisk_gis.ops.package import segment_cell_batches
+
+    data = read_package_inputs(work)
+    whole = segment_cells(data)
+    batches = list(segment_cell_batches(data))
+    assert len(batches) > 3
+    seen = set()
+    for batch in batches:
+        ids = set(np.unique(batch["segment_id"]).tolist())
+        assert not ids & seen  # every section in one batch only
+        seen |= ids
+        for column in whole:
+            assert batch[column].dtype == whole[column].dtype
+    assert seen == set(np.unique(whole["segment_id"]).tolist())
+    # each section's cells in row-major order: those of the whole gather, picked out
+    for batch in batches[:3]:
+        for sid in np.unique(batch["segment_id"])[:5]:
+            np.testing.assert_array_equal(batch["hr"][batch["segment_id"] == sid], whole["hr"][whole["segment_id"] == sid])
+    for rank_by in ("hr_film_p95", "exposures_per_year"):
+        expected = segment_statistics_from_cells(data.segments, whole, cell_area_m2=0.09, rank_by=rank_by)
+        got = segment_statistics_from_cells(data.segments, iter(batches), cell_area_m2=0.09, rank_by=rank_by)
+        pd.testing.assert_frame_equal(pd.DataFrame(got.drop(columns="geometry")),
+                                      pd.DataFrame(expected.drop(columns="geometry")), check_exact=True)
+
+
+@pytest.mark.parametrize("on", ["film", "total"])
+@pytest.mark.parametrize("quantile", [None, 0.9])
+def test_hotspot_cells_are_brute_force(work, on, quantile):
+    from hydrorisk_gis.ops.package import effective_hotspot_threshold, hotspot_cells
+
+    risk, _, _ = _whole(work)
+    data = read_package_inputs(work)
+    key = part_band("film") if on == "film" else "hydroplaning_risk"
+    whole = risk[key]
+    finite = whole[np.isfinite(whole)]
+    used, largest, above = hotspot_cells(data, key, threshold=0.01, quantile=quantile)
+    assert used == effective_hotspot_threshold(finite, 0.01, quantile=quantile)
+    assert (used > 0.01) == (quantile is not None and on == "total")  # the film's 0.9 quantile is below 0.01
+    assert largest == finite.max()
+    np.testing.assert_array_equal(above, np.flatnonzero(np.isfinite(whole) & (whole >= used)))

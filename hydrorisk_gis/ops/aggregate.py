@@ -231,11 +231,24 @@ def segment_statistics_from_cells(segments, columns: dict[str, np.ndarray], *, c
     way the cells were gathered, e.g. tile by tile over the road's footprint only):
     ``segment_id`` and ``hr`` always; ``hr_dry``, ``hr_wet_grip``, ``hr_film`` (the
     parts, all or none), ``wft_max_<k>_mm``, ``min_pm_g`` and ``ponded`` (bool) when
-    known.  The result is that of :func:`segment_statistics`.
+    known.  The result is that of :func:`segment_statistics`.  *columns* may also be an
+    iterable of such dicts (the same keys), each holding every cell of its segments: the
+    statistics are per segment, so batches give the same as one dict (memory: one batch).
     """
+    batches = iter([columns] if isinstance(columns, dict) else columns)
+    columns = next(batches)
     _check_request(segments, rank_by)
     has_parts = all(f"hr_{m}" in columns for m in MECHANISMS)
     _check_request(segments, rank_by, has_parts=has_parts)
+    has_ponded = "ponded" in columns
+    frames = [_cell_statistics(columns, has_parts)] + [_cell_statistics(c, has_parts) for c in batches]
+    stats = pd.concat(frames) if len(frames) > 1 else frames[0]
+    return _ranked(segments, stats, cell_area_m2=cell_area_m2, rank_by=rank_by, has_parts=has_parts,
+                   has_ponded=has_ponded)
+
+
+def _cell_statistics(columns: dict, has_parts: bool):
+    """Per-segment statistics (index ``segment_id``) of cells as :func:`segment_statistics_from_cells` takes them."""
     wft_columns = [c for c in columns if c.startswith("wft_max_") and c.endswith("_mm")]
     has_pm, has_ponded = "min_pm_g" in columns, "ponded" in columns
     cells = pd.DataFrame(columns)
@@ -257,7 +270,11 @@ def segment_statistics_from_cells(segments, columns: dict[str, np.ndarray], *, c
         stats["min_pm_g"] = grouped["min_pm_g"].min()
     if has_ponded:
         stats["ponded_cells"] = grouped["ponded"].sum()
+    return stats
 
+
+def _ranked(segments, stats, *, cell_area_m2, rank_by, has_parts, has_ponded):
+    """The segments with their statistics *stats* (index ``segment_id``), areas, exposures and rank."""
     out = segments.copy()
     ids = out["segment_id"].astype(np.int64)
     joined = stats.reindex(ids.to_numpy())
@@ -288,8 +305,8 @@ def segment_statistics_from_cells(segments, columns: dict[str, np.ndarray], *, c
     rank[np.flatnonzero(has)[order]] = np.arange(1, has.sum() + 1)
     out["rank"] = pd.array(np.where(has, rank, 0).astype(np.int64), dtype="Int64")
     out.loc[~has, "rank"] = pd.NA
-    log.info("summarised %d cells over %d segments (%d with cells), ranked by %s", len(cells), len(out),
-             int(has.sum()), rank_by)
+    log.info("summarised %d cells over %d segments (%d with cells), ranked by %s", int(stats["n_cells"].sum()),
+             len(out), int(has.sum()), rank_by)
     return out
 
 

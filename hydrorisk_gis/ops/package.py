@@ -348,6 +348,40 @@ class WindowedBands:
         return self._open[path].read(band, window=window, masked=True).astype(np.float64).filled(np.nan)
 
 
+def _segment_columns(data: PackageInputs) -> tuple[dict, list]:
+    """({column: band key} of the cells' quantities, the ``ponded`` band keys) of :func:`segment_cells`."""
+    keys = {"hr": "hydroplaning_risk", **{f"hr_{m}": part_band(m) for m in MECHANISMS},
+            **{f"wft_max_{n}_mm": f"wft_{n}" for n in data.wet_names}}
+    if "min_pm_g" in data.bands:
+        keys["min_pm_g"] = "min_pm_g"
+    return keys, data.ponded_keys
+
+
+def _tile_segment_cells(src, t, keys: dict, ponded: list, width: int) -> dict | None:
+    """The cells of tile *t* with a segment: ``flat`` (row · width + col), ``segment_id``, the *keys* columns and
+    ``ponded`` (when *ponded* names bands), tile-row-major; None when the tile has none."""
+    seg = src.read("segment_id", t.window)
+    inside = np.isfinite(seg) & (seg >= 0)
+    if not inside.any():
+        return None
+    rows, cols = np.nonzero(inside)
+    out = {"flat": (rows + t.r0).astype(np.int64) * width + (cols + t.c0), "segment_id": seg[inside].astype(np.int64)}
+    for column, key in keys.items():
+        out[column] = src.read(key, t.window)[inside]
+    if ponded:
+        flag = np.zeros(inside.shape, dtype=bool)
+        for key in ponded:
+            flag |= np.nan_to_num(src.read(key, t.window)) == 1
+        out["ponded"] = flag[inside]
+    return out
+
+
+def _empty_cells(keys: dict, ponded: list) -> dict:
+    cols = ("segment_id", *keys, *(["ponded"] if ponded else []))
+    return {c: np.zeros(0, dtype=np.int64 if c == "segment_id" else bool if c == "ponded" else np.float64)
+            for c in cols}
+
+
 def segment_cells(data: PackageInputs) -> dict[str, np.ndarray]:
     """The cells with a segment (``segment_id`` >= 0), gathered tile by tile over the footprint of ``segment_id``.
 
@@ -355,39 +389,62 @@ def segment_cells(data: PackageInputs) -> dict[str, np.ndarray]:
     :func:`hydrorisk_gis.ops.aggregate.segment_statistics_from_cells`): ``segment_id``,
     ``hr``, ``hr_<part>``, ``wft_max_<k>_mm``, ``min_pm_g`` when risk.tif has it and
     ``ponded`` (a pond in any class's WFT raster) when a WFT raster has the band.
-    Memory: the pavement's cells, one tile of the grid at a time.
+    Memory: every pavement cell (:func:`segment_cell_batches` holds a few tiles' worth).
     """
-    keys = {"hr": "hydroplaning_risk", **{f"hr_{m}": part_band(m) for m in MECHANISMS},
-            **{f"wft_max_{n}_mm": f"wft_{n}" for n in data.wet_names}}
-    if "min_pm_g" in data.bands:
-        keys["min_pm_g"] = "min_pm_g"
-    ponded = data.ponded_keys
-    pieces: dict[str, list] = {k: [] for k in ("flat", "segment_id", *keys, *(["ponded"] if ponded else []))}
-    width = data.grid.width
+    keys, ponded = _segment_columns(data)
     path, band = data.bands["segment_id"]
     with WindowedBands(data.bands) as src:
-        for t in footprint(path, band, data.grid):
+        pieces = [p for t in footprint(path, band, data.grid)
+                  if (p := _tile_segment_cells(src, t, keys, ponded, data.grid.width)) is not None]
+    if not pieces:
+        return _empty_cells(keys, ponded)
+    order = np.argsort(np.concatenate([p["flat"] for p in pieces]), kind="stable")
+    return {c: np.concatenate([p[c] for p in pieces])[order] for c in pieces[0] if c != "flat"}
+
+
+def segment_cell_batches(data: PackageInputs):
+    """:func:`segment_cells` in batches: each holds every cell of its segments, in row-major order.
+
+    The footprint tiles of ``segment_id`` are visited column by column on a grid wider
+    than tall (row by row otherwise), so that a road's sections are finished a few tiles
+    after they start: a first pass over ``segment_id`` finds the last tile of each
+    section, and the cells of the sections finished at a tile are handed on then.
+    Memory: the cells of the sections still open (those across the tiles in hand), not
+    every pavement cell.  Yields at least one batch (empty when no cell has a segment).
+    """
+    keys, ponded = _segment_columns(data)
+    path, band = data.bands["segment_id"]
+    tiles = footprint(path, band, data.grid)
+    wide = data.grid.width >= data.grid.height
+    tiles.sort(key=(lambda t: (t.c0, t.r0)) if wide else (lambda t: (t.r0, t.c0)))
+    seen, where = [], []
+    with WindowedBands({"segment_id": data.bands["segment_id"]}) as src:
+        for i, t in enumerate(tiles):
             seg = src.read("segment_id", t.window)
-            inside = np.isfinite(seg) & (seg >= 0)
-            if not inside.any():
+            ids = np.unique(seg[np.isfinite(seg) & (seg >= 0)]).astype(np.int64)
+            seen.append(ids)
+            where.append(np.full(ids.size, i, dtype=np.int64))
+    ids = np.concatenate(seen) if seen else np.zeros(0, np.int64)
+    known, inverse = np.unique(ids, return_inverse=True)
+    last = np.full(known.size, -1, dtype=np.int64)
+    np.maximum.at(last, inverse, np.concatenate(where) if where else np.zeros(0, np.int64))
+    closing = np.bincount(last, minlength=len(tiles))  # sections whose last tile is each tile
+    held, handed = [], False
+    with WindowedBands(data.bands) as src:
+        for i, t in enumerate(tiles):
+            piece = _tile_segment_cells(src, t, keys, ponded, data.grid.width)
+            if piece is not None:
+                held.append(piece)
+            if not closing[i] or not held:
                 continue
-            rows, cols = np.nonzero(inside)
-            pieces["flat"].append((rows + t.r0).astype(np.int64) * width + (cols + t.c0))
-            pieces["segment_id"].append(seg[inside].astype(np.int64))
-            for column, key in keys.items():
-                pieces[column].append(src.read(key, t.window)[inside])
-            if ponded:
-                flag = np.zeros(inside.shape, dtype=bool)
-                for key in ponded:
-                    flag |= np.nan_to_num(src.read(key, t.window)) == 1
-                pieces["ponded"].append(flag[inside])
-    flat = np.concatenate(pieces.pop("flat")) if pieces["flat"] else np.zeros(0, dtype=np.int64)
-    order = np.argsort(flat, kind="stable")
-    out = {}
-    for column, parts in pieces.items():
-        dtype = np.int64 if column == "segment_id" else bool if column == "ponded" else np.float64
-        out[column] = np.concatenate(parts)[order] if parts else np.zeros(0, dtype=dtype)
-    return out
+            cells = {c: np.concatenate([p[c] for p in held]) for c in held[0]}
+            done = last[np.searchsorted(known, cells["segment_id"])] <= i
+            order = np.argsort(cells["flat"][done], kind="stable")
+            yield {c: v[done][order] for c, v in cells.items() if c != "flat"}
+            handed = True
+            held = [{c: v[~done] for c, v in cells.items()}] if not done.all() else []
+    if not handed:
+        yield _empty_cells(keys, ponded)
 
 
 def chosen_cells(data: PackageInputs, key: str, *, lanes: list | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -408,6 +465,41 @@ def chosen_cells(data: PackageInputs, key: str, *, lanes: list | None = None) ->
     flat = np.concatenate(flats)
     order = np.argsort(flat, kind="stable")
     return flat[order], np.concatenate(values)[order]
+
+
+def hotspot_cells(data: PackageInputs, key: str, *, threshold: float, quantile: float | None = None,
+                  lanes: list | None = None) -> tuple[float, float, np.ndarray]:
+    """(threshold used, largest finite value, sorted flat indices of the cells at or above the threshold) of
+    band *key*, read tile by tile (over *lanes* when *key* is a band of risk.tif).
+
+    The threshold is :func:`effective_hotspot_threshold` of the band's finite cells: *threshold*, or with a
+    *quantile* the larger of it and that quantile (only then are the finite values gathered, 8 bytes a
+    cell, for the quantile; otherwise memory is one tile and the cells above the threshold).
+    """
+    tiles = _risk_tiles(data, key, lanes)
+    if quantile is None:
+        used = effective_hotspot_threshold(np.zeros(0), threshold)
+    else:
+        values = []
+        with WindowedBands({key: data.bands[key]}) as src:
+            for t in tiles:
+                v = src.read(key, t.window)
+                values.append(v[np.isfinite(v)])
+        used = effective_hotspot_threshold(np.concatenate(values) if values else np.zeros(0), threshold,
+                                           quantile=quantile)
+        del values
+    largest, above = -np.inf, []
+    with WindowedBands({key: data.bands[key]}) as src:
+        for t in tiles:
+            v = src.read(key, t.window)
+            ok = np.isfinite(v)
+            if not ok.any():
+                continue
+            largest = max(largest, float(v[ok].max()))
+            rows, cols = np.nonzero(ok & (v >= used))
+            above.append((rows + t.r0).astype(np.int64) * data.grid.width + (cols + t.c0))
+    above = np.sort(np.concatenate(above)) if above else np.zeros(0, dtype=np.int64)
+    return used, (largest if np.isfinite(largest) else float("nan")), above
 
 
 def tiled_hotspots(data: PackageInputs, *, above: np.ndarray, threshold: float, on: str, min_area_m2: float):
@@ -666,14 +758,14 @@ def _build_package(work, *, output, rasters_dir, tables_dir, config_path, hotspo
 
     # every grid is read tile by tile over the tiles holding its data (the road's footprint), not the box
     lanes = lane_tiles(data)
-    flat, chosen = chosen_cells(data, part_band("film") if hotspot_on == "film" else "hydroplaning_risk", lanes=lanes)
-    threshold_used = effective_hotspot_threshold(chosen, threshold_given, quantile=hotspot_quantile)
-    chosen_max = float(chosen.max()) if chosen.size else float("nan")
-    seg_stats = segment_statistics_from_cells(data.segments, segment_cells(data), cell_area_m2=grid.resolution_m ** 2,
-                                              rank_by=rank_by)
-    hotspots = tiled_hotspots(data, above=flat[chosen >= threshold_used], threshold=threshold_used, on=hotspot_on,
+    threshold_used, chosen_max, above = hotspot_cells(
+        data, part_band("film") if hotspot_on == "film" else "hydroplaning_risk", threshold=threshold_given,
+        quantile=hotspot_quantile, lanes=lanes)
+    seg_stats = segment_statistics_from_cells(data.segments, segment_cell_batches(data),
+                                              cell_area_m2=grid.resolution_m ** 2, rank_by=rank_by)
+    hotspots = tiled_hotspots(data, above=above, threshold=threshold_used, on=hotspot_on,
                               min_area_m2=hotspot_min_area_m2)
-    del flat, chosen
+    del above
     part_text = "the film part of H_R" if hotspot_on == "film" else "H_R"
     if len(hotspots) == 0 and chosen_max < threshold_used:
         log.warning("no hotspot: %s is at most %.3g per pass, below the threshold %.3g; lower "
