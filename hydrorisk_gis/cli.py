@@ -8,9 +8,12 @@ stderr and exit status 2 (no traceback for a user's mistake).
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import importlib
+import signal
 import sys
+import threading
 
 import click
 
@@ -98,10 +101,31 @@ def usage_error_line(exc: click.UsageError) -> str:
     return f"hydrorisk: error: {command}{message} (see '{where} --help')"
 
 
+def _terminated(signum, frame):
+    raise SystemExit(128 + signum)
+
+
+@contextlib.contextmanager
+def terminate_as_exit():
+    """SIGTERM (Snakemake cancelling a job, Slurm at the time limit) raises SystemExit(143)
+    in the main thread while the block runs, so the ``finally`` clean-ups run: atomic
+    outputs' temporaries and the surface stage's spill folder are removed, nothing
+    half-written is left. The previous handler is restored on exit."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
     try:
-        status = cli.main(args=argv, prog_name="hydrorisk", standalone_mode=False)
+        with terminate_as_exit():
+            status = cli.main(args=argv, prog_name="hydrorisk", standalone_mode=False)
     except HydroriskError as exc:
         click.echo(f"hydrorisk: error: {exc}", err=True)
         return 2

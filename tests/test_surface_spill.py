@@ -269,3 +269,14 @@ def test_spill_folder_removed_on_success_and_on_error(site, tmp_path, monkeypatc
     with pytest.raises(OSError):
         _run(site, out)
     assert seen and not seen[0].exists() and list(out.iterdir()) == []
+
+
+def test_a_killed_runs_spill_folder_is_removed_by_the_next_run(site, tmp_path):
+    """A SIGKILLed run cannot clean up: the next run in the folder removes its spill folder."""
+    out = tmp_path / "rerun"
+    stale = out / ".surface_spill_killed"
+    (stale / "deep").mkdir(parents=True)
+    (stale / "deep" / "0.xyz").write_bytes(b"\0" * 48)
+    _run(site, out)
+    assert not stale.exists()
+    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS + ("surface.json",))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -163,6 +164,9 @@ def run_surface(*, dem_paths, scan_paths=(), scan_crs=None, scan_classes=None, s
                             polygons_layer=pavement_polygons_layer, tile_size=tile_cells)
     if fp is not None:
         # the scan points binned by tile on disk beside the outputs; removed at the end, also on an error
+        # (and on SIGTERM: cli.main turns it into SystemExit); what a SIGKILLed run left is removed here
+        for stale in Path(outdir).glob(".surface_spill_*"):
+            shutil.rmtree(stale, ignore_errors=True)
         with tempfile.TemporaryDirectory(prefix=".surface_spill_", dir=outdir) as spill_dir:
             return _run_surface_tiles(
                 fp, t0, spill_dir, dem_paths=dem_paths, scan_paths=scan_paths, scan_crs=scan_crs,
