@@ -561,7 +561,8 @@ def stage_cache_mb(*paths, tiles_in_flight: int = 4) -> int:
 
     Enough for *tiles_in_flight* tasks each holding one decoded block of every band of
     the widest of *paths* (a pixel-interleaved block of potential.tif's ~100 bands is
-    25-30 MiB), at least 64 MiB. GDAL's default (5 % of the RAM, 1.2 GB here) would keep
+    25-30 MiB), at least 64 MiB and at most 1 GiB (a striped file written before the tiled
+    layout has strips of the whole width). GDAL's default (5 % of the RAM, 1.2 GB here) would keep
     every block read, so a long corridor's stage would grow to it.
     """
     need = 0
@@ -569,7 +570,7 @@ def stage_cache_mb(*paths, tiles_in_flight: int = 4) -> int:
         with open_raster(path) as src:
             bh, bw = src.block_shapes[0]
             need = max(need, bh * bw * src.count * np.dtype(src.dtypes[0]).itemsize)
-    return max(64, int(math.ceil(tiles_in_flight * need / 2 ** 20)))
+    return min(1024, max(64, int(math.ceil(tiles_in_flight * need / 2 ** 20))))
 
 
 #: default tile width (columns) of the per-cell stages: tiles off the road are skipped
