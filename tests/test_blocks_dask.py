@@ -321,8 +321,9 @@ def test_risk_refuses_inputs_other_than_those_potential_recorded(site, tmp_path,
 BW_ROWS, BW_COLS, BW_BANDS = 300, 700, 5
 
 
-def _block_writer_file(path, blocks_plan, keep, data, cache_bytes):
-    """Write *data* through a BlockWriter over *blocks_plan* (tiles not kept are put as None)."""
+def _block_writer_file(path, blocks_plan, keep, data, cache_bytes, order="C"):
+    """Write *data* through a BlockWriter over *blocks_plan* (tiles not kept are put as None); with
+    *order* "F" the tiles are put column by column."""
     from hydrorisk_gis.io.rasters import GridSpec
     from hydrorisk_gis.ops.potential import stage_profile
 
@@ -330,9 +331,11 @@ def _block_writer_file(path, blocks_plan, keep, data, cache_bytes):
     with rasterio.Env(GDAL_CACHEMAX=cache_bytes):
         with rasterio.open(path, "w", **stage_profile(grid, BW_BANDS)) as dst:
             assert dst.block_shapes[0] == (256, 256)  # tiled: a block row spans the rows of several row blocks
-            out = blocks.BlockWriter(dst, dtype=np.float32)
-            flat = [t for row in blocks_plan for t in row]
-            for t, k in zip(flat, keep):
+            out = blocks.BlockWriter(dst, dtype=np.float32, order=order)
+            flat = list(zip([t for row in blocks_plan for t in row], keep))
+            if order == "F":
+                flat.sort(key=lambda tk: (tk[0].c0, tk[0].r0))
+            for t, k in flat:
                 out.put(t, data[:, t.r0:t.r0 + t.nr, t.c0:t.c0 + t.nc] if k else None)
             out.close()
     return out.written
@@ -444,3 +447,16 @@ def test_hr_split_narrowed_to_lane_tiles_equals_the_whole_grid(site, tmp_path):
     # and the means are Eq. 14's terms by brute force: their sum over classes and mechanisms is the mean H_R
     hr = _risk(site, potential, tmp_path, block_rows=256, tile_cols=0)["hydroplaning_risk"]["cornering"]["mean"]
     assert float(np.sum(whole["means"])) == pytest.approx(hr, rel=1e-9)
+
+
+def test_block_writer_column_major_bytes_follow_neither_tiles_nor_cache(tmp_path):
+    rng = np.random.default_rng(11)
+    data = rng.random((BW_BANDS, BW_ROWS, BW_COLS), dtype=np.float32)
+    shas = set()
+    for i, (block_rows, tile_cols, cache) in enumerate([(256, 256, 1 << 30), (48, 50, 1 << 14), (100, 700, 1 << 14)]):
+        plan = plan_tiles(BW_ROWS, BW_COLS, block_rows=block_rows, tile_cols=tile_cols)
+        path = tmp_path / f"f{i}.tif"
+        _block_writer_file(path, plan, [True] * sum(map(len, plan)), data, cache, order="F")
+        assert _pixels(path).tobytes() == data.tobytes()
+        shas.add(_sha(path))
+    assert len(shas) == 1

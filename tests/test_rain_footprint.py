@@ -257,18 +257,17 @@ def test_mem_mb_follows_the_footprint_cells():
     assert mem_mb("rain_classes", grid=road, footprint="bbox") == mem_mb("rain_classes", grid=box)
 
 
-def test_write_cache_holds_the_blocks_of_two_tile_rows():
-    """GDAL's cache while writing: the 256-cell GeoTIFF blocks two consecutive tile rows touch, float32,
-    every band, + 8 MB; at least 16 MB, at most WRITE_CACHE_MAX_MB (counted by hand)."""
-    from hydrorisk_gis.ops.blocks import Tile
-    from hydrorisk_gis.ops.rain import WRITE_CACHE_MAX_MB, write_cache_mb
+def test_file_bytes_do_not_follow_the_cache(site, tmp_path, monkeypatch):
+    """The lattice tiles straddle the file's blocks; written as whole blocks (ops.blocks.BlockWriter),
+    column by column on this wide grid, the file is the same byte for byte under a 16 KiB cache
+    (blocks evicted while the stage runs) as under the stage's own, and each block is stored once."""
+    from hydrorisk_gis.ops import rain
 
-    # row 0: rows 0-199 (block row 0), 100 tiles of 256 columns; row 1: rows 200-455 (block rows 0 and 1)
-    tiles = [Tile(0, 0, 200, 256 * j, 256) for j in range(100)] + [Tile(1, 200, 256, 256 * j, 256) for j in range(100)]
-    assert write_cache_mb(tiles, bands=7) == math.ceil(200 * 7 * 0.25) + 8  # 200 blocks x 7 bands x 0.25 MB
-    # one small tile: the floor; a row of 1000 tiles: the ceiling
-    assert write_cache_mb(tiles[:1], bands=3) == 16
-    assert write_cache_mb([Tile(0, 0, 256, 256 * j, 256) for j in range(1000)], bands=7) == WRITE_CACHE_MAX_MB
-    # tiles of lattice blocks straddle GeoTIFF blocks: a 256-cell tile from column 28 touches 2 block columns
-    assert write_cache_mb([Tile(0, 40, 256, 28 + 256 * j, 256) for j in range(50)], bands=8) == \
-        math.ceil(2 * 51 * 8 * 0.25) + 8
+    like = _like(tmp_path / "like_band.tif", _band_footprint(site["shape"]), _transform(), site["crs"])
+    values, summary, out = _run(tmp_path, "cache_default", site["rasters"], like)
+    monkeypatch.setattr(rain, "RAIN_CACHE_MB", 1 / 64)
+    small, summary_small, out_small = _run(tmp_path, "cache_tiny", site["rasters"], like)
+    assert out.read_bytes() == out_small.read_bytes()
+    assert {k: v for k, v in summary.items() if k != "wall_s"} == \
+        {k: v for k, v in summary_small.items() if k != "wall_s"}
+    assert np.array_equal(_bits(small), _bits(values))

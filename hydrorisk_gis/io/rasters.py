@@ -245,8 +245,8 @@ def write_raster(path: str | os.PathLike, bands: np.ndarray | dict[str, np.ndarr
 class TileWriter:
     """A package GeoTIFF on *grid* written window by window, sparse, atomically.
 
-    The file has the profile of :func:`write_raster` (:func:`gtiff_profile`) plus
-    Bands are interleaved by band (``INTERLEAVE=BAND``): with GDAL's default pixel
+    The file has the profile of :func:`write_raster` (:func:`gtiff_profile`).
+    Bands are interleaved by band (``INTERLEAVE=BAND``, the default): with GDAL's pixel
     interleaving one block holds every band, and under a tiny block cache (the stages' caches
     were 64 bytes until :func:`gdal_cache`) a block flushed between writes came back with 0
     instead of nodata in cells off the footprint (tests/test_road_tiles.py fails that way
@@ -270,14 +270,21 @@ class TileWriter:
     """
 
     def __init__(self, path, names, grid: GridSpec, *, dtype: str = "float32", nodata: float = -9999.0,
-                 units: str | None = None, tags: dict | None = None):
+                 units: str | None = None, tags: dict | None = None, interleave: str = "BAND"):
         self.path, self.names, self.grid = Path(path), list(names), grid
         self.dtype, self.nodata, self.units, self.tags = dtype, nodata, units, tags
+        self.interleave = interleave
         self._ctx = self._dst = None
+
+    @property
+    def dataset(self):
+        """The open rasterio dataset (for :class:`hydrorisk_gis.ops.blocks.BlockWriter`, which
+        writes whole blocks and wants ``interleave="PIXEL"``)."""
+        return self._dst
 
     def __enter__(self):
         profile = dict(gtiff_profile(self.grid, len(self.names), dtype=self.dtype, nodata=self.nodata),
-                       SPARSE_OK="TRUE", INTERLEAVE="BAND")
+                       SPARSE_OK="TRUE", INTERLEAVE=self.interleave)
         self._ctx = atomic_output(self.path)
         tmp = self._ctx.__enter__()
         try:

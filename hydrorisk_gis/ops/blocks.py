@@ -390,12 +390,14 @@ def tile_dask_array(func: Callable, blocks: list[list[Tile]], *, bands: int, dty
 
 
 class BlockWriter:
-    """Tiles of a stage written into an open GeoTIFF as whole blocks, each once, in row-major block order.
+    """Tiles of a stage written into an open GeoTIFF as whole blocks, each once, in a fixed block order.
 
     :meth:`put` copies a tile's values (bands, nr, nc) into the blocks it overlaps
     (``None``: a tile not computed, nodata); a block is written with one
     ``dst.write`` when every cell of it has been put, and only after every block
-    before it in row-major order. A block that got only ``None`` tiles is not written
+    before it in *order* (``"C"`` row-major, ``"F"`` column-major: put the tiles in
+    the same order, so that blocks complete as they come; tiles that straddle the
+    file's blocks then hold one block row, or column, of the grid). A block that got only ``None`` tiles is not written
     at all (with ``SPARSE_OK=TRUE`` it reads as nodata and takes no disk; GDAL also
     leaves out a written block holding only nodata, so the file does not depend on
     which tiles were skipped). Memory: the blocks not yet complete; none is carried
@@ -408,8 +410,10 @@ class BlockWriter:
     close are written band by band, so its layout would follow the cache.)
     """
 
-    def __init__(self, dst, *, dtype, fill=np.nan):
-        self.dst, self.dtype, self.fill = dst, np.dtype(dtype), fill
+    def __init__(self, dst, *, dtype, fill=np.nan, order: str = "C"):
+        if order not in ("C", "F"):
+            raise InvalidArgumentError(f"block order must be 'C' (row-major) or 'F' (column-major), got {order!r}")
+        self.dst, self.dtype, self.fill, self.order = dst, np.dtype(dtype), fill, order
         self.bh, self.bw = dst.block_shapes[0]
         self.height, self.width, self.bands = dst.height, dst.width, dst.count
         self.nby, self.nbx = -(-self.height // self.bh), -(-self.width // self.bw)
@@ -418,8 +422,11 @@ class BlockWriter:
         self._next = 0  # the next block to write, row-major
         self.written = 0  # blocks written (not all nodata)
 
+    def _index(self, by: int, bx: int) -> int:
+        return by * self.nbx + bx if self.order == "C" else bx * self.nby + by
+
     def _shape(self, k: int) -> tuple[int, int, int, int]:
-        by, bx = divmod(k, self.nbx)
+        by, bx = divmod(k, self.nbx) if self.order == "C" else divmod(k, self.nby)[::-1]
         r0, c0 = by * self.bh, bx * self.bw
         return r0, c0, min(self.bh, self.height - r0), min(self.bw, self.width - c0)
 
@@ -430,7 +437,7 @@ class BlockWriter:
                                        f"expected {(self.bands, tile.nr, tile.nc)}")
         for by in range(tile.r0 // self.bh, (tile.r0 + tile.nr - 1) // self.bh + 1):
             for bx in range(tile.c0 // self.bw, (tile.c0 + tile.nc - 1) // self.bw + 1):
-                k = by * self.nbx + bx
+                k = self._index(by, bx)
                 r0, c0, nr, nc = self._shape(k)
                 a0, a1 = max(r0, tile.r0), min(r0 + nr, tile.r0 + tile.nr)
                 b0, b1 = max(c0, tile.c0), min(c0 + nc, tile.c0 + tile.nc)

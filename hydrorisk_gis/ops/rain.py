@@ -53,7 +53,7 @@ from hydrorisk_gis.io.rasters import GridSpec, TileWriter, gdal_cache, open_rast
 from hydrorisk_gis.kernels.rain_climate import (HEC22_KINEMATIC_SI, HOURS_PER_YEAR, RainClass, RainClimate,  # noqa: F401
                                                 exceedance_rates, fit_rain_climate, kinematic_tc_min, nearest_duration,
                                                 parse_class, validate_classes)
-from hydrorisk_gis.ops.blocks import Scheduler, Tile, TileRunner, plan_tiles, run_row_blocks
+from hydrorisk_gis.ops.blocks import BlockWriter, Scheduler, Tile, TileRunner, plan_tiles, run_tiles
 
 log = logging.getLogger(__name__)
 
@@ -536,29 +536,9 @@ def rain_tiles(grid: GridSpec, *, layers: int, block_rows: int = 512) -> list[li
     return blocks
 
 
-#: Ceiling (MB) of GDAL's block cache while ``rain_classes.tif`` is written (:func:`write_cache_mb`).
-WRITE_CACHE_MAX_MB = 512
-
-
-def write_cache_mb(tiles, *, bands: int, block: int = 256) -> int:
-    """GDAL block cache (MB) to write *tiles* in row order without writing a GeoTIFF block twice.
-
-    The tiles (lattice blocks) straddle the file's *block*-cell GeoTIFF blocks, so a
-    block a tile row starts is finished by the next one: the cache holds the float32
-    blocks of every band that two consecutive tile rows touch, plus 8 MB, between 16 MB
-    and :data:`WRITE_CACHE_MAX_MB` (a block flushed early is written again, correctly).
-    GDAL's default (5 % of RAM) kept every block written so far, so the stage's memory
-    grew with the footprint: 613 MB on a 4 km 45° road, 260 MB with a 64 MB cache.
-    """
-    rows: dict[int, set] = {}
-    for t in tiles:
-        rows.setdefault(t.block, set()).update(
-            (i, j) for i in range(t.r0 // block, (t.r0 + t.nr - 1) // block + 1)
-            for j in range(t.c0 // block, (t.c0 + t.nc - 1) // block + 1))
-    keys = sorted(rows)
-    most = max((len(rows[a] | rows.get(b, set())) for a, b in zip(keys, keys[1:] + [None])), default=0)
-    mb = most * bands * block * block * 4 / 2 ** 20
-    return int(min(WRITE_CACHE_MAX_MB, max(16, math.ceil(mb) + 8)))
+#: GDAL's block cache (MiB) of ``rain-classes``: its writes are whole blocks (:class:`~hydrorisk_gis.ops.blocks.BlockWriter`)
+#: and each tile reads its own windows, so nothing needs to stay cached long.
+RAIN_CACHE_MB = 64
 
 
 def _on_cells(value, footprint):
@@ -781,35 +761,48 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
         raise DataFileError(f"the working-grid raster (--like) '{like}' has no cell with a value (band 1 is nodata "
                             "everywhere): rain classes are computed where it has one; give the surface of the road "
                             "(work/surface.tif) or a raster valid on the cells to evaluate")
-    cache_mb = write_cache_mb([t for t, k in zip(flat, keep or [True] * len(flat)) if k], bands=len(band_names))
-    # rasterio hands an integer GDAL_CACHEMAX to GDALSetCacheMax64: bytes, not MB (and restores it on exit)
-    with gdal_cache(cache_mb), \
-            TileWriter(out_path, band_names, grid, dtype="float32", nodata=float("nan"), units="probability") as writer:
+    # The lattice tiles straddle the file's 256-cell blocks, so a block is complete only once the tiles on
+    # both sides of it are: taken along the grid's shorter side (column by column on a wide grid), the
+    # blocks not yet complete are one block column (row) of the grid, not a block row across a long
+    # corridor's width (1.8 GB at 64 km). The summary is reduced afterwards in row-major tile order.
+    order = "F" if grid.width > grid.height else "C"
+    index = {(t.r0, t.c0): i for i, t in enumerate(flat)}
+    run = sorted(flat, key=(lambda t: (t.c0, t.r0)) if order == "F" else (lambda t: (t.r0, t.c0)))
+    run_keep = None if keep is None else [keep[index[(t.r0, t.c0)]] for t in run]
+    parts: dict[int, dict] = {}
+    with gdal_cache(RAIN_CACHE_MB), \
+            TileWriter(out_path, band_names, grid, dtype="float32", nodata=float("nan"), units="probability",
+                       interleave="PIXEL") as writer:
+        out = BlockWriter(writer.dataset, dtype=np.float32, order=order)
         with TileRunner(scheduler or Scheduler()) as runner:
-            for tiles, results in run_row_blocks(partial(rain_tile, spec), blocks, runner=runner,
-                                                 label="rain classes", keep=keep):
-                for tile, part in zip(tiles, results):
-                    if part is None or part["footprint_cells"] == 0:
-                        continue
-                    n_footprint += part["footprint_cells"]
-                    n_valid += part["n_valid"]
-                    if part["n_valid"]:
-                        worst_sum_error = max(worst_sum_error, part["sum_error"])
-                        for n in band_names:
-                            sums[n] += part["sums"][n]
-                            mins[n] = min(mins[n], part["mins"][n])
-                            maxs[n] = max(maxs[n], part["maxs"][n])
-                        for n in rain_sums:
-                            rain_sums[n] += part["rain_sums"].get(n, 0.0)
-                        for k, v in part["cell_sums"].items():
-                            cell_sums[k] += v
-                        for k, v in part["extremes"].items():
-                            extremes[k] = (min if k.endswith("_min") else max)(extremes[k], v)
-                    if part["table_range"] is not None:
-                        lo, hi = part["table_range"]
-                        table_ranges = (lo, hi) if table_ranges is None else (np.minimum(table_ranges[0], lo),
-                                                                               np.maximum(table_ranges[1], hi))
-                    writer.write(tile.r0, tile.c0, dict(zip(band_names, part["values"])))
+            for tile, part in run_tiles(partial(rain_tile, spec), [[t] for t in run], runner=runner,
+                                        label="rain classes", keep=run_keep):
+                if part is None or part["footprint_cells"] == 0:
+                    out.put(tile, None)
+                    continue
+                out.put(tile, np.asarray(part.pop("values"), dtype=np.float32))
+                parts[index[(tile.r0, tile.c0)]] = part
+        out.close()
+        for i in sorted(parts):  # row-major: the JSON's sums in the order they always had
+            part = parts.pop(i)
+            n_footprint += part["footprint_cells"]
+            n_valid += part["n_valid"]
+            if part["n_valid"]:
+                worst_sum_error = max(worst_sum_error, part["sum_error"])
+                for n in band_names:
+                    sums[n] += part["sums"][n]
+                    mins[n] = min(mins[n], part["mins"][n])
+                    maxs[n] = max(maxs[n], part["maxs"][n])
+                for n in rain_sums:
+                    rain_sums[n] += part["rain_sums"].get(n, 0.0)
+                for k, v in part["cell_sums"].items():
+                    cell_sums[k] += v
+                for k, v in part["extremes"].items():
+                    extremes[k] = (min if k.endswith("_min") else max)(extremes[k], v)
+            if part["table_range"] is not None:
+                lo, hi = part["table_range"]
+                table_ranges = (lo, hi) if table_ranges is None else (np.minimum(table_ranges[0], lo),
+                                                                       np.maximum(table_ranges[1], hi))
         if n_valid == 0:
             raise ConfigError(
                 "the rainfall-frequency rasters do not cover the working grid (no cell of the road footprint has "
