@@ -74,6 +74,10 @@ def check_mannings_n(value, *, where: str) -> float:
     return n
 
 
+#: Most cells read and written at once.
+WINDOW_CELLS = 1 << 22
+
+
 def write_mannings_n_raster(operating_path, out_path, *, mannings_n_by_code: dict[int, float],
                             off_lane_mannings_n: float, block_rows: int = 512) -> dict:
     """Write ``mannings_n.tif`` (Float32, band ``mannings_n``) from ``operating.tif``.
@@ -123,8 +127,12 @@ def write_mannings_n_raster(operating_path, out_path, *, mannings_n_by_code: dic
         with atomic_output(out_path) as tmp, rasterio.open(tmp, "w", **profile) as dst:
             dst.set_band_description(1, MANNINGS_N_BAND)
             dst.set_band_unit(1, "s/m^(1/3)")
-            for r0 in range(0, grid.height, int(block_rows)):
-                window = Window(0, r0, grid.width, min(int(block_rows), grid.height - r0))
+            rows = int(block_rows)
+            # windows of at most ~4 M cells, a whole number of 256-cell blocks across: a long corridor's
+            # full-width row blocks held the whole grid (955 MB at 64 km)
+            cols = grid.width if rows * grid.width <= WINDOW_CELLS else max(256, WINDOW_CELLS // rows // 256 * 256)
+            for window in (Window(c0, r0, min(cols, grid.width - c0), min(rows, grid.height - r0))
+                           for r0 in range(0, grid.height, rows) for c0 in range(0, grid.width, cols)):
                 code = src.read(band, window=window, masked=True).astype(np.float64).filled(np.nan)
                 lane = np.isfinite(code)
                 lane_codes = np.rint(code[lane]).astype(np.int64)
