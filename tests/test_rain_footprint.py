@@ -253,7 +253,7 @@ def test_mem_mb_follows_the_footprint_cells():
     road = GridSize(11_400, 11_400, footprint_cells=3_200_000)
     model = RULE_MEMORY["rain_classes"]
     expected = math.ceil(MARGIN * (model.base_mb + model.grid_bytes * 3_200_000 / 1e6) / 100) * 100
-    assert mem_mb("rain_classes", grid=road) == expected < mem_mb("rain_classes", grid=box) / 5
+    assert mem_mb("rain_classes", grid=road) == expected < mem_mb("rain_classes", grid=box) / 2
     assert mem_mb("rain_classes", grid=road, footprint="bbox") == mem_mb("rain_classes", grid=box)
 
 

@@ -68,9 +68,11 @@ def test_shipped_example_validates_on_its_own():
 def test_memory_model_is_monotone_and_rounded():
     """mem_mb grows with the grid, with the tile for tiled rules, and is a multiple of 100 MB."""
     small, large = GridSize(300, 2400), GridSize(450, 38000)
-    for rule in ("surface", "operating", "potential", "risk", "package", "figures"):
+    for rule in ("surface", "operating", "potential", "package", "figures"):
         a, b = mem_mb(rule, grid=small), mem_mb(rule, grid=large)
         assert a % 100 == 0 and b % 100 == 0 and b > a, rule
+    # risk holds bounded tiles and a cache of a few blocks: flat in the grid (400 MB at 5.19 and 20.7 M cells)
+    assert mem_mb("risk", grid=small) == mem_mb("risk", grid=large)
     # the tiled kinematic solve does not grow with the grid beyond one tile, but does with the tile and workers
     square = GridSize(4096, 4096)
     assert mem_mb("wft", grid=square, tile_size=512, threads=2) == mem_mb("wft", grid=GridSize(2048, 2048),
@@ -115,9 +117,13 @@ def test_footprint_rules_are_sized_on_the_footprint():
     rule the grid's; bbox mode or an unknown footprint takes the grid."""
     box = GridSize(11_400, 11_400)  # a 4 km 45-degree corridor at 0.25 m
     road = GridSize(11_400, 11_400, footprint_cells=3_200_000)
+    as_footprint = GridSize(1, 3_200_000)  # a grid of the footprint's cells
     for rule in ("surface", "operating", "package"):
-        assert mem_mb(rule, grid=road) < mem_mb(rule, grid=box) / 10
-        assert mem_mb(rule, grid=road, footprint="bbox") == mem_mb(rule, grid=box)
+        assert mem_mb(rule, grid=road) == mem_mb(rule, grid=as_footprint) < mem_mb(rule, grid=box)
+        assert mem_mb(rule, grid=road, footprint="bbox") == mem_mb(rule, grid=box, footprint="bbox") >= \
+            mem_mb(rule, grid=box)
+    # the bbox surface holds the scan's points whole: far more than the road mode's tiles
+    assert mem_mb("surface", grid=box, footprint="bbox") > 5 * mem_mb("surface", grid=road)
     for rule in ("potential", "risk"):
         assert mem_mb(rule, grid=road) == mem_mb(rule, grid=box)
     assert GridSize(10, 10, footprint_cells=10 ** 6).cells_for("surface") == 100
@@ -140,7 +146,8 @@ def test_documented_memory_table_is_the_model():
     def number(text):
         return 0.0 if text == "—" else float(text)
 
-    names = {"`wft`, kinematic or dynamic": "wft", "`wft`, hybrid or empirical": "wft_hybrid"}
+    names = {"`wft`, kinematic or dynamic": "wft", "`wft`, hybrid or empirical": "wft_hybrid",
+             "`surface`, `grid.footprint: bbox`": "surface_bbox"}
     for label, (base, grid_b, tile_b) in rows.items():
         if label == "`fleet`, `surface_codes`":
             assert [number(v) for v in base.split(",")] == [RULE_MEMORY["fleet"].base_mb,

@@ -75,13 +75,18 @@ RULE_MEMORY: dict[str, RuleMemory] = {
     # (the scan's points are held whole: 3 262 a metre on the demo), potential 500 / 930 / 1554, figures
     # 391 / 624 / 1680 (the H_R split's GDAL cache holds a strip of potential.tif's 44 bands: 180 MB at 64 000
     # columns), risk 428 / 728 / 1875
-    "surface": RuleMemory(450, 300, 0, "441 / 979 MB; 1745, 2423 MB at 8.64, 17.2 M (14 Dec); 524 / 1030 / 2066 MB "
-                                       "at 0.33 / 1.30 / 5.19 M (17 Dec, straight 1 / 4 / 16 km)"),
+    # 18 Dec, after the tile-by-tile fixes (time -v of each stage alone, straight 4 / 16 / 64 km: 1.30 / 5.19 /
+    # 20.7 M grid cells): the road-mode surface bins the scan's points by tile on disk, 449 / 460 MB, plus
+    # about 40 bytes per measured cell at the end; with grid.footprint: bbox it still holds them whole
+    "surface": RuleMemory(450, 20, 0, "449 / 460 MB at 1.30 / 5.19 M (18 Dec, road mode, points spilled by tile)"),
+    "surface_bbox": RuleMemory(450, 300, 0, "441 / 979 MB; 1745, 2423 MB at 8.64, 17.2 M (14 Dec); 524 / 1030 / "
+                                            "2066 MB at 0.33 / 1.30 / 5.19 M (17 Dec, points held whole)"),
     "surface_codes": RuleMemory(50, 0, 0, "printf of a small JSON"),
-    "operating": RuleMemory(250, 200, 0, "379 / 1105 MB; 1721, 2871 MB at 8.64, 17.2 M (14 Dec)"),
+    "operating": RuleMemory(280, 3, 0, "270 / 284 / 308 MB at 1.30 / 5.19 / 20.7 M (18 Dec, tile by tile; "
+                                       "627 / 1065 / 2887 MB before)"),
     "fleet": RuleMemory(100, 0, 0, "34 / 9 MB"),
     "route": RuleMemory(250, 5, 80, "262 / 326 MB (1024-cell tiles, 2 workers); 341 MB at 17.2 M (14 Dec)"),
-    "mannings_n": RuleMemory(120, 30, 0, "134 / 186 MB"),
+    "mannings_n": RuleMemory(200, 0, 0, "185 MB at 5.19 M (18 Dec, windows of 4 M cells; 955 MB at 20.7 M before)"),
     # kinematic and dynamic WFT are tiled: flat in the grid (286-291 MB kinematic, 310-316 MB
     # dynamic at 1-16.8 M cells, 512-cell tiles, 2 workers; one 2048-cell tile ~ 1.15 GB)
     "wft": RuleMemory(250, 0, 220, "bench_wft.py, bench_dynamic.py --memory (14 Dec)"),
@@ -90,18 +95,18 @@ RULE_MEMORY: dict[str, RuleMemory] = {
     # rain_classes computes the road footprint's cells only (the --like surface's valid cells), tile by tile:
     # 227 / 226 MB at 0.80 / 3.24 M footprint cells of 8.46 / 133 M (1 / 4 km 45° roads, 17 Dec 2026; 463 MB at
     # 1 km before, whole grid): flat, so 60 bytes per footprint cell is an upper envelope
-    "rain_classes": RuleMemory(280, 60, 0, "297 / 347 MB; 468 MB at 8.64 M (14 Dec, row blocks); 227 / 226 MB at "
-                                           "0.80 / 3.24 M footprint cells (17 Dec, footprint tiles)"),
-    "potential": RuleMemory(500, 200, 0, "538 / 922 MB; 1189 MB at 8.64 M (14 Dec, row blocks); 500 / 930 / 1554 MB "
-                                         "at 0.33 / 1.30 / 5.19 M (17 Dec, straight 1 / 4 / 16 km)"),
-    "risk": RuleMemory(350, 285, 0, "523 / 1549 MB; 1614 MB at 8.64 M (14 Dec, row blocks)"),
+    "rain_classes": RuleMemory(380, 5, 0, "227 / 226 MB at 0.80 / 3.24 M footprint cells (17 Dec, footprint "
+                                          "tiles); 398 MB at 5.19 M (18 Dec, whole blocks; 1253 MB at 20.7 M before)"),
+    "potential": RuleMemory(580, 6, 0, "594 / 597 / 701 MB at 1.30 / 5.19 / 20.7 M (18 Dec, Snakemake benchmark; "
+                                       "tiles written block by block; 930 / 1554 MB at 1.30 / 5.19 M before)"),
+    "risk": RuleMemory(420, 0, 0, "398 MB at 5.19 M (time -v), 400 MB at 20.7 M (18 Dec, tiles and a cache of "
+                                  "a few blocks; 1875 MB at 5.19 M before)"),
     # package reads the lanes' tiles only (ops.package.lane_tiles) and caps GDAL's cache (64 MiB): 269 MB
     # on the 1 km diagonal demo (8.46 M box cells; 1623 MB before, whole grids), 17 Dec 2026
-    "package": RuleMemory(450, 185, 0, "331 / 1009 MB; 1314, 2831 MB at 8.64, 17.2 M (14 Dec, whole grids); 269 MB "
-                                       "on the 8.46 M-cell 1 km diagonal (17 Dec, lanes' tiles)"),
-    "figures": RuleMemory(350, 275, 0, "359 / 409 MB (time -v; 346 MB Snakemake benchmark on the demo), 17 Dec after "
-                                       "hydrorisk_gis/report: pooled maps, block-wise H_R split; 391 / 624 / 1680 MB at "
-                                       "0.33 / 1.30 / 5.19 M (17 Dec, straight 1 / 4 / 16 km, GDAL caches in MiB)"),
+    "package": RuleMemory(330, 7, 0, "321 / 354 / 385 MB at 1.30 / 5.19 / 20.7 M (18 Dec, segment batches, "
+                                     "streamed hotspots; 357 / 845 MB before); 269 MB on the 1 km diagonal"),
+    "figures": RuleMemory(350, 7, 0, "358 / 388 / 477 MB at 1.30 / 5.19 / 20.7 M (18 Dec, tiles; the HTML map "
+                                     "grows with the segments drawn); 480 / 894 MB at 1.30 / 5.19 M before"),
     # split runs (split:): the plan and a part's network read the network's lines only; the
     # merge holds the region's grid only for the GeoPackage's raster tables (as the package)
     "split": RuleMemory(300, 0, 0, "reads the network's lines only"),
@@ -164,6 +169,8 @@ def mem_mb(rule: str, *, grid: GridSize, tile_size: int = 1024, threads: int = 1
     key = rule
     if rule == "wft" and solver not in TILED_WFT_SOLVERS:
         key = "wft_hybrid"
+    if footprint == "bbox" and f"{rule}_bbox" in RULE_MEMORY:
+        key = f"{rule}_bbox"
     model = RULE_MEMORY[key]
     mb = model.base_mb + (model.grid_bytes * grid.cells_for(rule, footprint)
                           + model.tile_bytes * grid.tile_cells(tile_size) * max(1, int(threads))) / 1e6
