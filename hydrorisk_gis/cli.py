@@ -102,6 +102,7 @@ def usage_error_line(exc: click.UsageError) -> str:
 
 
 def _terminated(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not interrupt the clean-up
     raise SystemExit(128 + signum)
 
 

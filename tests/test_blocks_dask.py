@@ -387,12 +387,13 @@ def test_block_writer_refuses_a_wrong_shape_and_an_unfinished_file(tmp_path):
 
 
 def test_stage_tiles_bound_the_tile_not_the_row_block():
-    # brute force over the rule: rows as asked (at most the height); columns the widened multiple, cut
+    # brute force over the rule: rows as asked (at most a block row and the height); columns the widened multiple, cut
     # to the largest multiple of the unit within the budget, never below one unit
     for height, width, block_rows, tile_cols, per_cell, budget, min_cells in [
             (120, 64000, 256, 512, 98, 1 << 24, 1 << 17), (1000, 3000, 256, 0, 120, 1 << 26, 0),
-            (1000, 3000, 256, 0, 4000, 1 << 20, 0), (50, 400, 16, 24, 3, 10 ** 9, 0), (50, 400, 16, 24, 3, 1000, 0)]:
-        rows = min(block_rows, height)
+            (1000, 3000, 256, 0, 4000, 1 << 20, 0), (50, 400, 16, 24, 3, 10 ** 9, 0), (50, 400, 16, 24, 3, 1000, 0),
+            (2000, 900, 512, 512, 10, 1 << 24, 0)]:
+        rows = min(block_rows, 256, height)  # at most one 256-row block row of the output
         cols = blocks.tile_columns(tile_cols, rows, width, min_cells=min_cells) or width
         unit = tile_cols or 256
         while cols * rows * per_cell > budget and cols > unit:

@@ -48,3 +48,18 @@ def test_the_previous_handler_is_restored():
     with terminate_as_exit():
         assert signal.getsignal(signal.SIGTERM) is not before
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_main_runs_every_command_under_the_handler(monkeypatch):
+    from hydrorisk_gis import cli
+
+    seen = []
+
+    def command(*args, **kwargs):  # stands for any subcommand: what handler is installed while it runs
+        seen.append(signal.getsignal(signal.SIGTERM))
+        return 0
+
+    monkeypatch.setattr(cli.cli, "main", command)
+    before = signal.getsignal(signal.SIGTERM)
+    assert cli.main(["anything"]) == 0
+    assert seen == [cli._terminated] and signal.getsignal(signal.SIGTERM) is before

@@ -8,6 +8,7 @@ with that brute-force take held in memory, and the same stage reading the LAZ in
 from __future__ import annotations
 
 import json
+import os
 
 import laspy
 import numpy as np
@@ -273,10 +274,21 @@ def test_spill_folder_removed_on_success_and_on_error(site, tmp_path, monkeypatc
 
 def test_a_killed_runs_spill_folder_is_removed_by_the_next_run(site, tmp_path):
     """A SIGKILLed run cannot clean up: the next run in the folder removes its spill folder."""
+    import subprocess
+    import sys
+
+    from hydrorisk_gis.ops import surface_run
+
     out = tmp_path / "rerun"
-    stale = out / ".surface_spill_killed"
-    (stale / "deep").mkdir(parents=True)
-    (stale / "deep" / "0.xyz").write_bytes(b"\0" * 48)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()  # a pid that no longer runs
+    stale = out / f"{surface_run.SPILL_PREFIX}{surface_run._host()}_{dead}_x1"
+    live = out / f"{surface_run.SPILL_PREFIX}{surface_run._host()}_{os.getpid()}_x2"  # a run still going
+    other = out / f"{surface_run.SPILL_PREFIX}otherhost_{dead}_x3"  # another node's: its pid means nothing here
+    for folder in (stale, live, other):
+        (folder / "deep").mkdir(parents=True)
+        (folder / "deep" / "0.xyz").write_bytes(b"\0" * 48)
     _run(site, out)
-    assert not stale.exists()
-    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS + ("surface.json",))
+    assert not stale.exists() and live.exists() and other.exists()
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(surface_run.SPILL_PREFIX)) == \
+        sorted(OUTPUTS + ("surface.json",))

@@ -184,7 +184,8 @@ def block_rows(default: int = 256):
     """``--block-rows``: raster rows per processing block (>= 1)."""
     return click.option(
         "--block-rows", type=BLOCK_ROWS, default=default, show_default=True,
-        help="Raster rows per processing block (>= 1); bounds the memory, not the result.")
+        help="Raster rows per processing block (>= 1; potential and risk take at most one 256-row block row); "
+             "the result does not depend on it.")
 
 
 #: ``--scheduler``: where the tile tasks of a per-cell stage run (config ``dask.scheduler``).

@@ -3,13 +3,15 @@
 The per-cell stages (``potential``, ``risk``, ``rain-classes``) share this recipe
 instead of each hand-writing a row-block loop:
 
-1. :func:`plan_tiles` cuts the grid into row blocks of ``block_rows`` rows (the
-   rows written to the output at once) and each row block into tiles of at most
-   ``tile_cols`` columns (0 = the full width).
+1. :func:`stage_tiles` (on :func:`plan_tiles`) cuts the grid into row blocks of one
+   GeoTIFF block row (256 rows) and each row block into tiles of ``tile_cols`` columns
+   (0 = the full width), bounded by the values a tile holds.
 2. Tiles that hold no cell of interest (no travel lane, no potential) are skipped:
    :func:`occupied` reads one band of one file per tile and keeps the tiles where it
-   is finite; a skipped tile is written as nodata, which is exactly what the stage
-   writes for a cell it cannot evaluate (DESIGN §8: NaN outside the lanes).
+   is finite (potential: ``speed_kmh``), :func:`with_blocks` keeps those meeting a
+   block a sparse file holds (risk: potential.tif); a skipped tile is nodata, which is
+   exactly what the stage writes for a cell it cannot evaluate (DESIGN §8: NaN outside
+   the lanes).
 3. Each kept tile is one Dask task: a module-level function (made picklable with
    :func:`functools.partial` over plain data, never an open file) that opens its
    inputs *by path* inside the task, reads its window (plus any halo it needs) and
@@ -400,8 +402,10 @@ class BlockWriter:
     file's blocks then hold one block row, or column, of the grid). A block that got only ``None`` tiles is not written
     at all (with ``SPARSE_OK=TRUE`` it reads as nodata and takes no disk; GDAL also
     leaves out a written block holding only nodata, so the file does not depend on
-    which tiles were skipped). Memory: the blocks not yet complete; none is carried
-    from one row block to the next when the row blocks are whole block rows.
+    which tiles were skipped). Memory: the blocks not yet written — those not complete
+    and the complete ones waiting for an earlier block. With tiles one block row tall,
+    put in row-major order (:func:`stage_tiles`), that is the blocks of the tile in
+    hand; row blocks that are not whole block rows hold one block row of the grid.
 
     The output should be pixel-interleaved (GDAL's default): GDAL then writes a block's
     bytes when it leaves the cache or at close, in either case in the order the blocks
@@ -413,13 +417,15 @@ class BlockWriter:
     def __init__(self, dst, *, dtype, fill=np.nan, order: str = "C"):
         if order not in ("C", "F"):
             raise InvalidArgumentError(f"block order must be 'C' (row-major) or 'F' (column-major), got {order!r}")
+        if np.issubdtype(np.dtype(dtype), np.integer) and not np.isfinite(fill):
+            raise InvalidArgumentError(f"an integer output ({np.dtype(dtype)}) needs a finite fill, got {fill!r}")
         self.dst, self.dtype, self.fill, self.order = dst, np.dtype(dtype), fill, order
         self.bh, self.bw = dst.block_shapes[0]
         self.height, self.width, self.bands = dst.height, dst.width, dst.count
         self.nby, self.nbx = -(-self.height // self.bh), -(-self.width // self.bw)
         self._pending: dict[int, list] = {}  # flat block index -> [array or None, cells put]
         self._complete: set[int] = set()
-        self._next = 0  # the next block to write, row-major
+        self._next = 0  # the next block to write, in *order*
         self.written = 0  # blocks written (not all nodata)
 
     def _index(self, by: int, bx: int) -> int:
@@ -471,10 +477,15 @@ class BlockWriter:
             raise RuntimeError(f"BlockWriter: {self.nby * self.nbx - self._next} block(s) never completed")
 
 
+#: Block edge (cells) of the stages' GeoTIFFs (``io.rasters.GTIFF_OPTIONS``).
+BLOCK_EDGE = 256
+
+
 def stage_tiles(height: int, width: int, *, block_rows: int, tile_cols: int, values_per_cell: int,
                 max_values: int, min_cells: int = 0) -> list[list[Tile]]:
-    """The tiles of a per-cell stage: row blocks of *block_rows* rows (at most the grid's
-    height), tiles of *tile_cols* columns widened to *min_cells* cells
+    """The tiles of a per-cell stage: row blocks of *block_rows* rows, at most one block
+    row of the output (:data:`BLOCK_EDGE`, so that a :class:`BlockWriter` completes the
+    blocks tile by tile; more rows are cut to it) and at most the grid's height, tiles of *tile_cols* columns widened to *min_cells* cells
     (:func:`tile_columns`), then narrowed so that one tile holds at most about
     *max_values* values (*values_per_cell* per cell): to a multiple of *tile_cols*, or of
     256 columns for a full-width request, never below one such unit.
@@ -485,11 +496,11 @@ def stage_tiles(height: int, width: int, *, block_rows: int, tile_cols: int, val
     if block_rows < 1 or tile_cols < 0:
         raise InvalidArgumentError(f"block rows must be >= 1 and tile columns >= 0 (0 = full width), got "
                                    f"{block_rows} and {tile_cols}")
-    rows = max(1, min(int(block_rows), int(height)))
+    rows = max(1, min(int(block_rows), BLOCK_EDGE, int(height)))
     cols = tile_columns(tile_cols, rows, width, min_cells=min_cells) or int(width)
     cap = int(max_values) // (rows * max(1, int(values_per_cell)))
     if cols > cap:
-        unit = int(tile_cols) if tile_cols > 0 else 256
+        unit = int(tile_cols) if tile_cols > 0 else BLOCK_EDGE
         cols = max(unit, cap // unit * unit)
     return plan_tiles(height, width, block_rows=rows, tile_cols=0 if cols >= width else cols)
 

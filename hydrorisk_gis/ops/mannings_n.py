@@ -127,7 +127,7 @@ def write_mannings_n_raster(operating_path, out_path, *, mannings_n_by_code: dic
         with atomic_output(out_path) as tmp, rasterio.open(tmp, "w", **profile) as dst:
             dst.set_band_description(1, MANNINGS_N_BAND)
             dst.set_band_unit(1, "s/m^(1/3)")
-            rows = int(block_rows)
+            rows = min(int(block_rows), max(1, WINDOW_CELLS // min(grid.width, 256)))
             # windows of at most ~4 M cells, a whole number of 256-cell blocks across: a long corridor's
             # full-width row blocks held the whole grid (955 MB at 64 km)
             cols = grid.width if rows * grid.width <= WINDOW_CELLS else max(256, WINDOW_CELLS // rows // 256 * 256)

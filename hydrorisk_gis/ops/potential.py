@@ -631,7 +631,7 @@ def potential_raster(out_path: str | Path, inputs: PotentialInputs, *, block_row
     # (the files must be on a file system it sees); the tag keeps the paths as given
     task = partial(potential_tile, _absolute_paths(inputs), grid, len(names))
     paths = [inputs.operating, inputs.surface, inputs.mpd] + [w.path for w in inputs.wft_classes if w.path is not None]
-    with atomic_output(out_path) as tmp, gdal_cache(stage_cache_mb(*paths)):
+    with atomic_output(out_path) as tmp, gdal_cache(stage_cache_mb(*paths, tiles_in_flight=2 * max(1, int(workers)) + 1)):
         with rasterio.open(tmp, "w", **stage_profile(grid, len(names), fast=True)) as dst:
             for i, name in enumerate(names, start=1):
                 dst.set_band_description(i, name)

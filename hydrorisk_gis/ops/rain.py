@@ -765,7 +765,8 @@ def rain_classes_raster(out_path: str | Path, json_path: str | Path, *, grid: Gr
     # both sides of it are: taken along the grid's shorter side (column by column on a wide grid), the
     # blocks not yet complete are one block column (row) of the grid, not a block row across a long
     # corridor's width (1.8 GB at 64 km). The summary is reduced afterwards in row-major tile order.
-    order = "F" if grid.width > grid.height else "C"
+    # (off the lattice the tiles are full-width row blocks: row-major)
+    order = "F" if lattice_corner(grid) is not None and grid.width > grid.height else "C"
     index = {(t.r0, t.c0): i for i, t in enumerate(flat)}
     run = sorted(flat, key=(lambda t: (t.c0, t.r0)) if order == "F" else (lambda t: (t.r0, t.c0)))
     run_keep = None if keep is None else [keep[index[(t.r0, t.c0)]] for t in run]

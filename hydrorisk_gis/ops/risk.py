@@ -292,7 +292,7 @@ def risk_raster(out_path: str | Path, json_path: str | Path, *, potential: str |
     stats = {s: {"sum": ExactSum(), "max": 0.0, "sum_parts": [ExactSum() for _ in MECHANISMS], "max_film": 0.0}
              for s in scenarios}
     n_cells = 0
-    with atomic_output(out_path) as tmp, gdal_cache(stage_cache_mb(potential)):
+    with atomic_output(out_path) as tmp, gdal_cache(stage_cache_mb(potential, tiles_in_flight=2 * max(1, int(workers)) + 1)):
         with rasterio.open(tmp, "w", **stage_profile(grid, len(out_names))) as dst:
             for i, name in enumerate(out_names, start=1):
                 dst.set_band_description(i, name)

@@ -26,13 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
+from hydrorisk_gis.ops.package import FOOTPRINT_TILE
+
 #: Rows read at a time when streaming (times the grid width: about 4 M values at most).
 _STREAM_VALUES = 1 << 22
 #: An axis with fewer cells than this is not pooled (a long, narrow grid keeps its width).
 MIN_AXIS_CELLS = 512
-#: Tile edge (cells) of :meth:`BandReader.stats` over a whole grid: the footprint's tile
-#: (:data:`hydrorisk_gis.ops.package.FOOTPRINT_TILE`), so that both give the same sums.
-STATS_TILE = 256
+#: Tile edge (cells) of :meth:`BandReader.stats` over a whole grid: the footprint's tile, so that both
+#: give the same sums.
+STATS_TILE = FOOTPRINT_TILE
 
 
 def decimation(height: int, width: int, max_cells: int | None) -> tuple[int, int]:
