@@ -202,3 +202,22 @@ def test_bad_footprint_is_refused(tmp_path, capsys):
     with pytest.raises(AssertionError):
         _potential(tmp_path, z, grid, extra=("--footprint-length-m", "2.7", "--footprint-width-m", "0"))
     assert "vehicle footprint" in capsys.readouterr().err
+
+
+def test_slopes_do_not_depend_on_where_the_window_starts():
+    """The same cells read in windows that start at different rows and columns (a tile's halo read,
+    as the potential stage does) give the same slopes to the bit: the bilinear weights of every
+    sample come from its offset alone, not from the cell's index in the window."""
+    rng = np.random.default_rng(8)
+    z = 10.0 + 0.02 * np.arange(700)[None, :] * 0.25 + rng.normal(0, 0.002, (300, 700))
+    rows = rng.integers(40, 260, 400)
+    cols = rng.integers(40, 660, 400)
+    ang = rng.uniform(0, 2 * np.pi, 400)
+    hx, hy = np.cos(ang), np.sin(ang)
+    kw = dict(length_m=LENGTH_M, width_m=WIDTH_M, dx_m=0.25, dy_m=-0.25)
+    whole = footprint_slopes(z, rows, cols, hx, hy, **kw)
+    for r0, c0 in ((17, 3), (23, 29), (1, 25)):  # every footprint (half-diagonal < 8 cells) inside the window
+        part = footprint_slopes(z[r0:, c0:], rows - r0, cols - c0, hx, hy, **kw)
+        for a, b in zip(whole, part):
+            assert a.tobytes() == b.tobytes()
+    assert np.isfinite(whole[0]).all()

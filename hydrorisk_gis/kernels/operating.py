@@ -161,6 +161,10 @@ def footprint_offsets_m(length_m, width_m, *, spacing_m):
     return side(length), side(width)
 
 
+#: Sample offsets of :func:`footprint_slopes` are rounded to 1 / this of a cell (a power of two).
+_OFFSET_SCALE = float(2 ** 32)
+
+
 def footprint_slopes(z_m, row, col, heading_x, heading_y, *, length_m, width_m, dx_m, dy_m,
                      spacing_m=None, min_valid_fraction=0.5):
     """Slopes of the least-squares plane z = c + a·s + b·u over a vehicle footprint.
@@ -180,7 +184,10 @@ def footprint_slopes(z_m, row, col, heading_x, heading_y, *, length_m, width_m, 
         Surface heights (m); NaN where there is no surface. Index (i, j) is the centre
         of cell (i, j).
     row, col : array_like, shape (N,)
-        Fractional row and column of each footprint centre in *z_m*'s index frame.
+        Fractional row and column of each footprint centre in *z_m*'s index frame. Integer
+        values (cell centres, as the potential stage gives) make the result independent of
+        where *z_m*'s window starts, to the bit (each sample's offset is rounded to 2⁻³² of
+        a cell, so the row + offset sum is exact).
     heading_x, heading_y : array_like, shape (N,)
         Travel direction (east, north components), normalised here.
     length_m, width_m : float, keyword-only
@@ -234,7 +241,12 @@ def footprint_slopes(z_m, row, col, heading_x, heading_y, *, length_m, width_m, 
         for u in u_off:
             east = s * tx - u * ty
             north = s * ty + u * tx
-            zk = map_coordinates(z, [row + north / dy, col + east / dx], order=1, mode="constant", cval=np.nan,
+            # the sample's offset from its cell in cells, rounded to 2**-32 of a cell (6e-11 m at 0.25 m): then
+            # row + offset is exact for any row below 2**20, so the bilinear weights are the same bits whatever
+            # window z is (a tile's halo read): a cell's slopes do not depend on the tiling
+            d_row = np.round((north / dy) * _OFFSET_SCALE) / _OFFSET_SCALE
+            d_col = np.round((east / dx) * _OFFSET_SCALE) / _OFFSET_SCALE
+            zk = map_coordinates(z, [row + d_row, col + d_col], order=1, mode="constant", cval=np.nan,
                                  prefilter=False)
             ok = np.isfinite(zk)
             zk = np.where(ok, zk, 0.0)
