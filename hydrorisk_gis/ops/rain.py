@@ -318,7 +318,8 @@ def pavement_tc_factor(routing_path, *, grid: GridSpec, mannings_n=0.015, mask_p
     min_slope = float(tags.get("min_slope", 1e-3))
     n_param = RasterOrScalar(mannings_n, name="--mannings-n", grid=grid, grid_name="working-grid")
     factors, lengths, slopes = [], [], []
-    with rasterio.open(routing_path) as src:
+    # each block is read once: GDAL's default cache (5 % of RAM) would keep them all (1 GB at 64 km)
+    with gdal_cache(RAIN_CACHE_MB), rasterio.open(routing_path) as src:
         mask_src = rasterio.open(mask_path) if mask_path is not None else None
         try:
             # tiles, the pavement mask first: a tile off the pavement reads one uint8 window only
@@ -351,16 +352,23 @@ def pavement_tc_factor(routing_path, *, grid: GridSpec, mannings_n=0.015, mask_p
         raise DataFileError(f"--routing '{routing_path}' has no routed pavement cell"
                             + (f" inside --mask '{mask_path}'" if mask_path is not None else "")
                             + "; check that the routing and the mask belong to this working grid")
+    # one float64 per pavement cell and quantity: each list joined and freed in turn, the percentiles taken
+    # in place (np.percentile's partition, no copy): about 32 bytes a pavement cell at the peak, not 70
+    def pcts(parts):
+        v = np.concatenate(parts)
+        parts.clear()
+        mx = float(v.max())
+        p50, p90 = np.percentile(v, [50, 90], overwrite_input=True)
+        return {"p50": float(p50), "p90": float(p90), "max": mx}
+
+    length_stats, slope_stats = pcts(lengths), pcts(slopes)
     k = np.concatenate(factors)
-    length = np.concatenate(lengths)
-    slope = np.concatenate(slopes)
-
-    def pcts(v):
-        return {"p50": float(np.percentile(v, 50)), "p90": float(np.percentile(v, 90)), "max": float(v.max())}
-
-    return {"factor_min": float(np.percentile(k, percentile)), "percentile": float(percentile), "cells": int(k.size),
+    factors.clear()
+    cells = int(k.size)
+    factor_min = float(np.percentile(k, percentile, overwrite_input=True))
+    return {"factor_min": factor_min, "percentile": float(percentile), "cells": cells,
             "coefficient": coefficient, "mannings_n": n_param.value if n_param.path is None else str(n_param.path),
-            "min_slope": min_slope, "flowpath_length_m": pcts(length), "flowpath_mean_slope": pcts(slope),
+            "min_slope": min_slope, "flowpath_length_m": length_stats, "flowpath_mean_slope": slope_stats,
             "formula": "t_c = K (n L)^0.6 / (I^0.4 S^0.3) min, L m, I mm/h, S m/m (FHWA HEC-22 eq. 3-4)"}
 
 
