@@ -360,16 +360,6 @@ def run_tiles(func: Callable, blocks: list[list[Tile]], *, runner: TileRunner, l
         log.info("%s: %d of %d tiles skipped (no cell to evaluate)", label, len(flat) - len(todo), len(flat))
 
 
-def run_row_blocks(func: Callable, blocks: list[list[Tile]], *, runner: TileRunner, label: str,
-                   keep: list[bool] | None = None) -> Iterator[tuple[list[Tile], list]]:
-    """:func:`run_tiles` grouped by row block: ``(tiles, results)`` per row block, in row order."""
-    tiles = run_tiles(func, blocks, runner=runner, label=label, keep=keep)
-    for row in blocks:
-        yield row, [next(tiles)[1] for _ in row]
-    for _ in tiles:  # ends the progress line
-        pass
-
-
 def tile_dask_array(func: Callable, blocks: list[list[Tile]], *, bands: int, dtype, fill=np.nan):
     """The tiles as one chunked ``dask.array`` of shape (bands, height, width).
 
