@@ -151,12 +151,17 @@ class BandSource:
         Windows that hold every cell with data (the tiles of the road's footprint,
         :func:`hydrorisk_gis.ops.package.footprint`); the cells outside them are nodata
         and are not read or written (the written files leave those blocks out, sparse).
+    staged : bool
+        The file is the layer's own COG source written by :func:`stage_layers` (one
+        uncompressed Float32 band, :data:`NODATA`, the layer's name, unit and
+        description): :func:`write_tiled_geotiff` copies it as it is.
     """
 
     path: Path
     band: int
     shape: tuple[int, int]
     windows: tuple
+    staged: bool = False
 
     def blocks(self):
         """Yield ``(window, values)``: float64, NaN where nodata, over :attr:`windows` in order."""
@@ -264,16 +269,80 @@ def _write_raster_table(path: Path, layer: RasterLayer, grid: GridSpec) -> None:
     db.close()
 
 
+def _cog_source_profile(grid: GridSpec) -> dict:
+    """rasterio profile of a COG's source: one Float32 band, :data:`NODATA`, tiled 256 × 256, uncompressed, sparse."""
+    return dict(gtiff_profile(grid, 1, dtype="float32", nodata=NODATA, always_tiled=True), compress="none",
+                SPARSE_OK="TRUE")  # written once, read once or twice: no inflate
+
+
+def _describe_cog_source(dst, layer: RasterLayer) -> None:
+    """The band's name, unit and ``description`` tag, which the COG copies."""
+    dst.set_band_description(1, layer.name)
+    dst.set_band_unit(1, layer.units)
+    dst.update_tags(1, description=layer.description)
+
+
+def stage_layers(layers: list[RasterLayer], grid: GridSpec, folder: str | os.PathLike) -> list[RasterLayer]:
+    """The *layers* with each :class:`BandSource` copied to ``<folder>/<name>.tif``, every source block decoded once.
+
+    The layers read from one file over the same windows (the bands of risk.tif over the
+    lane tiles) are staged together: each window is read once for all their bands (a
+    pixel-interleaved block holds every band, and reading the bands one layer at a time
+    decodes it once per layer), and written into one uncompressed, sparse, 256 × 256
+    tiled Float32 GeoTIFF per layer (:func:`_cog_source_profile`: NaN, infinities and
+    the source's nodata become :data:`NODATA`, as :func:`write_tiled_geotiff` writes
+    them) carrying the layer's name, unit and description.  The layers returned read
+    those files (``BandSource.staged``): the raster table reads them without inflating,
+    and the COG is copied from them directly.  Layers holding arrays, or already staged,
+    are returned as they are.  Memory: one window of the staged bands; disk: the
+    windows of every layer, uncompressed (4 bytes a cell).  The caller removes *folder*.
+    """
+    import dataclasses
+    from contextlib import ExitStack
+
+    import rasterio
+
+    folder = Path(folder)
+    groups: dict[tuple, list[int]] = {}
+    for i, layer in enumerate(layers):
+        values = layer.values
+        if isinstance(values, BandSource) and not values.staged:
+            if tuple(values.shape) != grid.shape:
+                raise GridMismatchError(f"raster '{layer.name}' has shape {tuple(values.shape)}, grid is {grid.shape}")
+            groups.setdefault((Path(values.path), tuple(values.windows)), []).append(i)
+    out = list(layers)
+    profile = _cog_source_profile(grid)
+    for (path, windows), members in groups.items():
+        bands = [layers[i].values.band for i in members]
+        read = list(dict.fromkeys(bands))  # each band once, in the order first asked
+        targets = [folder / f"{layers[i].name}.tif" for i in members]
+        with ExitStack() as files:
+            src = files.enter_context(rasterio.open(path))
+            dsts = [files.enter_context(rasterio.open(target, "w", **profile)) for target in targets]
+            for window in windows:
+                block = src.read(read, window=window, masked=True).astype(np.float64).filled(np.nan)
+                for dst, band in zip(dsts, bands):
+                    values = block[read.index(band)]
+                    dst.write(np.where(np.isfinite(values), values, NODATA).astype(np.float32), 1, window=window)
+            for dst, i in zip(dsts, members):
+                _describe_cog_source(dst, layers[i])
+        for i, target in zip(members, targets):
+            out[i] = dataclasses.replace(layers[i], values=BandSource(target, 1, grid.shape, windows, staged=True))
+    return out
+
+
 def write_tiled_geotiff(path: str | os.PathLike, layer: RasterLayer, grid: GridSpec) -> Path:
     """Write *layer* as a Cloud-Optimized GeoTIFF (Float32, 256 × 256 tiles, deflate, overviews), atomically.
 
     As :func:`hydrorisk_gis.io.rasters.write_cog` (tiled whatever the grid size,
     averaged overviews down to one tile, the band's name, unit and description), but
-    written window by window (:class:`BandSource`): the temporary source GeoTIFF is
-    sparse (``SPARSE_OK``: the blocks off the road's footprint are never written and
-    read as nodata) and GDAL's COG driver copies it block by block, leaving the empty
-    tiles out of the COG too (``SPARSE_OK=TRUE``; readers see nodata there).  Memory:
-    one window of the layer and GDAL's block cache, whatever the grid's size.
+    written window by window (:class:`BandSource`): the source GeoTIFF is sparse
+    (``SPARSE_OK``: the blocks off the road's footprint are never written and read as
+    nodata) and GDAL's COG driver copies it block by block, leaving the empty tiles out
+    of the COG too (``SPARSE_OK=TRUE``; readers see nodata there).  The source is the
+    layer's staged file when it has one (:func:`stage_layers`), else a temporary written
+    here from the layer's windows.  Memory: one window of the layer and GDAL's block
+    cache, whatever the grid's size.
     """
     import rasterio
     import rasterio.shutil
@@ -281,20 +350,19 @@ def write_tiled_geotiff(path: str | os.PathLike, layer: RasterLayer, grid: GridS
     path = Path(path)
     if _layer_shape(layer) != grid.shape:
         raise GridMismatchError(f"raster '{layer.name}' has shape {_layer_shape(layer)}, grid is {grid.shape}")
-    profile = dict(gtiff_profile(grid, 1, dtype="float32", nodata=NODATA, always_tiled=True), compress="none",
-                   SPARSE_OK="TRUE")  # the temporary source: written once, read once
+    staged = isinstance(layer.values, BandSource) and layer.values.staged
     with atomic_output(path) as tmp:
-        source = tmp.with_name(tmp.name + ".source.tif")
+        source = Path(layer.values.path) if staged else tmp.with_name(tmp.name + ".source.tif")
         try:
-            with rasterio.open(source, "w", **profile) as dst:
-                for window, data in _layer_blocks(layer):
-                    dst.write(data, 1, window=window)
-                dst.set_band_description(1, layer.name)
-                dst.set_band_unit(1, layer.units)
-                dst.update_tags(1, description=layer.description)
+            if not staged:
+                with rasterio.open(source, "w", **_cog_source_profile(grid)) as dst:
+                    for window, data in _layer_blocks(layer):
+                        dst.write(data, 1, window=window)
+                    _describe_cog_source(dst, layer)
             rasterio.shutil.copy(source, tmp, driver="COG", **COG_OPTIONS, SPARSE_OK="TRUE")
         finally:
-            source.unlink(missing_ok=True)
+            if not staged:
+                source.unlink(missing_ok=True)
     return path
 
 

@@ -21,13 +21,18 @@ Reads the stage files of ``results/<region>/work/`` (docs/architecture.md):
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import glob
 import json
 import logging
 import os
 import platform
+import shutil
 import sys
+import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -200,6 +205,9 @@ class PackageInputs:
     scenario bands, ``min_pm_g``, ``dominant_rain_class``, ``dominant_vehicle_class``),
     ``segment_id`` and ``station_m`` of operating.tif, ``wft_<k>`` (band ``wft_mm``) and
     ``ponded_<k>`` (band ``ponded``, when written) of each rain class's WFT raster.
+    ``tiles`` maps a key to tiles known to hold every cell with data of its band (set by
+    :func:`staged_inputs` for the bands read from the staged layers; the others are
+    found by :func:`footprint` when needed).
     """
 
     grid: object
@@ -215,6 +223,7 @@ class PackageInputs:
     vehicle_names: list
     rain_json: dict
     fleet_json: dict
+    tiles: dict = field(default_factory=dict)
 
     @property
     def ponded_keys(self) -> list[str]:
@@ -315,6 +324,8 @@ def lane_tiles(data: PackageInputs) -> list | None:
 
 
 def _risk_tiles(data: PackageInputs, key: str, lanes: list | None) -> list:
+    if key in data.tiles:
+        return data.tiles[key]
     path, band = data.bands[key]
     return lanes if lanes is not None and Path(path) == Path(data.risk_path) else footprint(path, band, data.grid)
 
@@ -568,21 +579,77 @@ def tiled_hotspots(data: PackageInputs, *, above: np.ndarray, threshold: float, 
     return rank_hotspot_frame(merged, on)
 
 
-def band_sources(data: PackageInputs, *, lanes: list | None = None) -> tuple[dict, dict]:
+def _packaged_risk_names(data: PackageInputs) -> list[str]:
+    return [name for name in data.risk_names if name.startswith("hydroplaning_risk") or name == "min_pm_g"]
+
+
+def packaged_tiles(data: PackageInputs, *, lanes: list | None = None) -> dict[str, list]:
+    """{band key: tiles} of the packaged grids: the risk bands' (*lanes*, :func:`lane_tiles`, when given) and
+    each ``wft_<k>``'s, where its ``wft_mm`` has data (the film may reach past the lanes)."""
+    keys = [*_packaged_risk_names(data), *(f"wft_{name}" for name in data.wet_names)]
+    return {key: _risk_tiles(data, key, lanes) for key in keys}
+
+
+def band_sources(data: PackageInputs, *, lanes: list | None = None, tiles: dict | None = None) -> tuple[dict, dict]:
     """({risk band: BandSource}, {rain class: BandSource of its wft_mm}): the packaged grids, read over their tiles.
 
-    The tiles of the risk bands are *lanes* (:func:`lane_tiles`) when given; each WFT
-    raster's are those where its ``wft_mm`` has data (the film may reach past the lanes).
+    The tiles are those of *tiles* (:func:`packaged_tiles`) when given, else found here:
+    the risk bands' are *lanes* (:func:`lane_tiles`) when given; each WFT raster's are
+    those where its ``wft_mm`` has data (the film may reach past the lanes).
     """
     from hydrorisk_gis.io.geopackage import BandSource
 
+    tiles = tiles if tiles is not None else packaged_tiles(data, lanes=lanes)
+
     def source(key):
         path, band = data.bands[key]
-        return BandSource(path, band, data.grid.shape, tuple(t.window for t in _risk_tiles(data, key, lanes)))
+        return BandSource(path, band, data.grid.shape, tuple(t.window for t in tiles[key]))
 
-    risk = {name: source(name) for name in data.risk_names
-            if name.startswith("hydroplaning_risk") or name == "min_pm_g"}
+    risk = {name: source(name) for name in _packaged_risk_names(data)}
     return risk, {name: source(f"wft_{name}") for name in data.wet_names}
+
+
+@contextlib.contextmanager
+def staging_folder(output: str | os.PathLike):
+    """A temporary folder beside *output* (``.<stem>.<random>.stage``) for the staged layers, removed on exit.
+
+    Removed whatever ends the block (an error, or SIGTERM, which the CLI turns into
+    SystemExit); the folders a killed run left (SIGKILL) are removed first.
+    """
+    from hydrorisk_gis.io.atomic import ensure_writable_dir
+
+    output = Path(output)
+    ensure_writable_dir(output.parent, what=f"folder of output '{output.name}'")
+    for stale in output.parent.glob(f".{glob.escape(output.stem)}.*.stage"):
+        shutil.rmtree(stale, ignore_errors=True)
+    folder = Path(tempfile.mkdtemp(prefix=f".{output.stem}.", suffix=".stage", dir=output.parent))
+    try:
+        yield folder
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def staged_inputs(data: PackageInputs, layers: list, staged: list, tiles: dict) -> PackageInputs:
+    """*data* with the bands that *staged* copies (:func:`hydrorisk_gis.io.geopackage.stage_layers` of *layers*)
+    read from the staged files, over their *tiles* (:func:`packaged_tiles`).
+
+    The segment statistics and hotspots then read the uncompressed copies instead of
+    inflating risk.tif and the WFT rasters again: the same values (a staged file holds
+    the source's float32 values, nodata where the source has nodata; only a value of
+    ±inf or of −9999 exactly, which no H_R, PM or WFT takes, would read as nodata).
+    """
+    from hydrorisk_gis.io.geopackage import BandSource
+
+    moved = {(Path(a.values.path), a.values.band): Path(b.values.path) for a, b in zip(layers, staged)
+             if isinstance(a.values, BandSource) and isinstance(b.values, BandSource) and b.values.staged
+             and not a.values.staged}
+    bands, known = {}, {}
+    for key, (path, band) in data.bands.items():
+        target = moved.get((Path(path), band))
+        bands[key] = (target, 1) if target is not None else (path, band)
+        if target is not None and key in tiles:
+            known[key] = tiles[key]
+    return dataclasses.replace(data, bands=bands, tiles={**data.tiles, **known})
 
 
 def raster_layers(risk: dict, wft: dict, wet_names: list[str]) -> list:
@@ -728,19 +795,21 @@ def build_package(work: str | os.PathLike, *, output: str | os.PathLike, rasters
     from hydrorisk_gis.io.rasters import gdal_cache
 
     # GDAL's block cache (default 5 % of the RAM) would keep every decoded block read or written: each
-    # block is used once here (risk.tif's pixel-interleaved blocks hold all its bands: 14 per tile read)
-    with gdal_cache(GDAL_CACHE_MB):
-        return _build_package(work, output=output, rasters_dir=rasters_dir, tables_dir=tables_dir,
+    # block is used once here (risk.tif's pixel-interleaved blocks hold all its bands: 14 per tile read).
+    # The staged layers (stage_layers) go to a temporary folder beside the output, removed by *cleanup* at the end.
+    with gdal_cache(GDAL_CACHE_MB), contextlib.ExitStack() as cleanup:
+        return _build_package(work, cleanup=cleanup, output=output, rasters_dir=rasters_dir, tables_dir=tables_dir,
                               config_path=config_path, hotspot_threshold=hotspot_threshold, hotspot_on=hotspot_on,
                               hotspot_min_area_m2=hotspot_min_area_m2, hotspot_quantile=hotspot_quantile,
                               rank_by=rank_by, units=units, project_name=project_name, region=region,
                               timestamp=timestamp)
 
 
-def _build_package(work, *, output, rasters_dir, tables_dir, config_path, hotspot_threshold, hotspot_on,
+def _build_package(work, *, cleanup, output, rasters_dir, tables_dir, config_path, hotspot_threshold, hotspot_on,
                    hotspot_min_area_m2, hotspot_quantile, rank_by, units, project_name, region, timestamp) -> dict:
     from hydrorisk_gis.io.atomic import output_set, sha256_of
-    from hydrorisk_gis.io.geopackage import run_timestamp, write_qml_sidecar, write_risk_geopackage, write_tiled_geotiff
+    from hydrorisk_gis.io.geopackage import (run_timestamp, stage_layers, write_qml_sidecar, write_risk_geopackage,
+                                             write_tiled_geotiff)
     from hydrorisk_gis.ops.agency_tables import check_units, hotspots_table, segments_table
     from hydrorisk_gis.ops.aggregate import hotspot_threshold_for, segment_statistics_from_cells
 
@@ -756,8 +825,15 @@ def _build_package(work, *, output, rasters_dir, tables_dir, config_path, hotspo
     grid = data.grid
     config_texts, config_sums = config_metadata(config_path) if config_path is not None else ({}, {})
 
-    # every grid is read tile by tile over the tiles holding its data (the road's footprint), not the box
+    # every grid is read tile by tile over the tiles holding its data (the road's footprint), not the box;
+    # the packaged grids are staged first (each block of risk.tif and of the WFT rasters decoded once) and
+    # everything after reads the staged, uncompressed copies
     lanes = lane_tiles(data)
+    tiles = packaged_tiles(data, lanes=lanes)
+    stage = cleanup.enter_context(staging_folder(output))
+    sources = raster_layers(*band_sources(data, tiles=tiles), data.wet_names)
+    layers = stage_layers(sources, grid, stage)
+    data = staged_inputs(data, sources, layers, tiles)  # the staged bands come with their tiles
     threshold_used, chosen_max, above = hotspot_cells(
         data, part_band("film") if hotspot_on == "film" else "hydroplaning_risk", threshold=threshold_given,
         quantile=hotspot_quantile, lanes=lanes)
@@ -773,7 +849,6 @@ def _build_package(work, *, output, rasters_dir, tables_dir, config_path, hotspo
                     part_text, chosen_max, threshold_used)
     seg_table = segments_table(seg_stats, crs=grid.crs, units=units, milepost_units=reference["units"])
     hot_table = hotspots_table(hotspots, crs=grid.crs, units=units, milepost_units=reference["units"])
-    layers = raster_layers(*band_sources(data, lanes=lanes), data.wet_names)
 
     inputs = [data.risk_path, data.operating_path, data.segments_path, work / "rain_classes.json", work / "fleet.json",
               *data.wft_paths]
