@@ -155,8 +155,9 @@ _COMPILE_LOCK = threading.Lock()
 
 
 def _ufuncs():
-    """Compile (or load from numba's cache) the serial and parallel ufuncs on first
-    use, so that importing the package does not pay for numba."""
+    """Compile (or load from numba's cache) the serial and parallel ufuncs, and the
+    scalar distance (``"scalar"``, for other compiled kernels), on first use, so that
+    importing the package does not pay for numba."""
     if not _COMPILED:
         with _COMPILE_LOCK:
             if not _COMPILED:
@@ -167,8 +168,16 @@ def _ufuncs():
                 serial = vectorize(_SIGNATURE, nopython=True, cache=True)(_signed_distance_scalar)
                 parallel = vectorize(_SIGNATURE, target="parallel", cache=True)(
                     _signed_distance_scalar)
-                _COMPILED.update(serial=serial, parallel=parallel)
+                # the scalar function itself, for compiled callers (kernels.spread)
+                scalar = njit(cache=True, nogil=True)(_signed_distance_scalar)
+                _COMPILED.update(serial=serial, parallel=parallel, scalar=scalar)
     return _COMPILED
+
+
+def compiled_signed_distance():
+    """The signed distance (x, y, semi-axis x, semi-axis y) → float of :func:`distance_to_ellipse`
+    as a numba-compiled scalar function, for other compiled kernels (``kernels.spread``)."""
+    return _ufuncs()["scalar"]
 
 
 def _evaluate(x, y, a, b):

@@ -396,6 +396,7 @@ def evaluate_cells(cells: dict, inputs: PotentialInputs, *, detail: bool = False
     """
     from hydrorisk_gis import kernels as k
     from hydrorisk_gis.kernels.operating import speed_quadrature
+    from hydrorisk_gis.kernels.spread import potential_over_speeds
 
     n = cells["speed_kmh"].size
     vehicles = inputs.fleet["classes"]
@@ -417,6 +418,7 @@ def evaluate_cells(cells: dict, inputs: PotentialInputs, *, detail: bool = False
     if not np.any(offsets_kmh == 0.0):  # an even rule has no node at the mean: add it with weight 0 (PM, detail)
         offsets_kmh, weights = np.append(offsets_kmh, 0.0), np.append(weights, 0.0)
     centre = int(np.flatnonzero(offsets_kmh == 0.0)[0])
+    a_brk = np.array([sc.a_brk_g for sc in inputs.scenarios], dtype=float)
     if pm_nodes:
         out["pm_nodes_g"] = np.empty((n_s, n_v, n_w, offsets_kmh.size, n))
         out["node_weights"] = weights
@@ -438,40 +440,27 @@ def evaluate_cells(cells: dict, inputs: PotentialInputs, *, detail: bool = False
         for iw, wc in enumerate(inputs.wft_classes):
             wft = np.maximum(cells["wft_mm"][iw], 0.0)
             mean_speed = cells["speed_kmh"] * veh["speed_factor"] * wc.speed_factor
-            v_p = np.asarray(k.hydroplaning_speed(wft, model=vp_model, txd_mm=txd, **tire), dtype=float)
-            v_p = np.broadcast_to(v_p, (n,))
-            h_p = np.zeros((n_s, n))
-            pm_centre = np.empty((n_s, n))
-            hp_centre = np.empty((n_s, n))
-            for j, (offset, weight) in enumerate(zip(offsets_kmh, weights)):
-                speed = np.maximum(mean_speed + offset, 0.0)
-                if table is not None:
-                    mu_x, mu_y = (np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in table.evaluate(speed, wft))
-                else:
-                    # in a rain class, WFT 0 is wet pavement whose water stays in the texture: wet grip, not mu_dry
-                    mu = np.asarray(k.effective_friction(speed, wft, f60=f60, mpd_mm=mpd, mu_dry=mu_dry, v_p_kmh=v_p,
-                                                         surface_wet=wc.path is not None, **friction_options),
-                                    dtype=float)
-                    mu_x, mu_y = veh["eta_x"] * mu, veh["eta_y"] * mu
-                a_y = np.asarray(k.lateral_acceleration_g(speed, cells["curvature_1_m"]), dtype=float)
-                is_centre = j == centre
-                for i_s, sc in enumerate(inputs.scenarios):
-                    pm = np.asarray(k.performance_margin(sc.a_brk_g, a_y, mu_x=mu_x, mu_y=mu_y, tan_grade=tan_grade,
-                                                         tan_cross=tan_cross), dtype=float)
-                    hp = np.asarray(k.hydroplaning_potential(pm, alpha=veh["alpha"], beta=veh["beta"]), dtype=float)
-                    if weight:
-                        h_p[i_s] += weight * hp
-                    if is_centre:
-                        pm_centre[i_s], hp_centre[i_s] = pm, hp
-                    if pm_nodes:
-                        out["pm_nodes_g"][i_s, iv, iw, j] = pm
-                if is_centre and detail:
-                    out["mu_x"][iv, iw], out["mu_y"][iv, iw] = mu_x, mu_y
-                    out["a_y_g"][iv, iw] = np.broadcast_to(a_y, (n,))
-            out["h_p"][:, iv, iw] = np.minimum(h_p, 1.0)  # the weights sum to 1 within an ulp
-            out["pm_g"][:, iv, iw] = pm_centre
+            v_p = np.broadcast_to(np.asarray(k.hydroplaning_speed(wft, model=vp_model, txd_mm=txd, **tire),
+                                             dtype=float), (n,))
+            given = {}
+            if table is not None:  # the class's own mu_x, mu_y (speed, WFT) at every speed node
+                nodes = [table.evaluate(np.maximum(mean_speed + offset, 0.0), wft) for offset in offsets_kmh]
+                given = {"mu_x_nodes": np.stack([np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x, _ in nodes]),
+                         "mu_y_nodes": np.stack([np.broadcast_to(np.asarray(y, dtype=float), (n,)) for _, y in nodes])}
+            # every speed node and scenario of this (vehicle, WFT class) in one compiled pass (kernels.spread)
+            res = potential_over_speeds(
+                mean_speed, wft, curvature_1_m=cells["curvature_1_m"], tan_grade=tan_grade, tan_cross=tan_cross,
+                offsets_kmh=offsets_kmh, weights=weights, a_brk_g=a_brk, alpha=veh["alpha"], beta=veh["beta"],
+                f60=f60, mpd_mm=mpd, mu_dry=mu_dry, v_p_kmh=v_p, eta_x=veh.get("eta_x", 1.0), eta_y=veh.get("eta_y", 1.0),
+                surface_wet=wc.path is not None, centre=centre, **friction_options, **given)
+            out["h_p"][:, iv, iw] = res["h_p"]
+            out["pm_g"][:, iv, iw] = res["pm_g"]
+            if pm_nodes:
+                out["pm_nodes_g"][:, iv, iw] = res["pm_nodes_g"]
             if detail:
-                out["h_p_mean_speed"][:, iv, iw] = hp_centre
+                out["mu_x"][iv, iw], out["mu_y"][iv, iw] = res["mu_x"], res["mu_y"]
+                out["a_y_g"][iv, iw] = res["a_y_g"]
+                out["h_p_mean_speed"][:, iv, iw] = res["h_p_mean_speed"]
                 out["speed_kmh"][iv, iw], out["v_p_kmh"][iv, iw] = mean_speed, v_p
     return out
 
