@@ -135,7 +135,7 @@ def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_seg
     from hydrorisk_gis.kernels.friction import MECHANISMS
     from hydrorisk_gis.ops.package import part_band, require_risk_parts
     from hydrorisk_gis.report.envelopes import figure_hp_vs_pm, figure_pe_pm
-    from hydrorisk_gis.report.grids import BandReader
+    from hydrorisk_gis.report.grids import BandReader, decimation
     from hydrorisk_gis.report.hotspots import figure_hotspot_table, hotspot_table, write_hotspot_csv
     from hydrorisk_gis.report.html_map import build_html_map
     from hydrorisk_gis.report.maps import figure_risk_map, figure_wft_flow
@@ -165,6 +165,12 @@ def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_seg
                                   {v.name: v.share for v in params.vehicles}, scenario=params.primary_scenario,
                                   tiles=lanes)
     risk = BandReader(risk_path, what="risk raster", tiles=lanes)
+    # one pass over risk.tif (pixel-interleaved: a block decodes every band) for the parts' means and
+    # what the risk map draws from the whole grid (its extent and both whole-grid panels)
+    film = part_band("film")
+    fr, fc = decimation(risk.grid.height, risk.grid.width, map_max_cells)
+    risk.scan(stats=["hydroplaning_risk"] + [part_band(m) for m in MECHANISMS],
+              pooled={b: "max" for b in ("hydroplaning_risk", film) if risk.has(b)}, f_rows=fr, f_cols=fc)
     parts_mean = {m: risk.stats(part_band(m))["mean"] for m in MECHANISMS}
 
     data: dict = {}
@@ -177,8 +183,8 @@ def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_seg
     written.append(path)
     path, data["fig5_pe_pm"] = figure_pe_pm(worst, outdir / "fig5_pe_pm.png", vehicles=params.vehicles, units=units)
     written.append(path)
-    path, data["risk_map"] = figure_risk_map(risk_path, hotspots, outdir / "risk_map.png", units=units,
-                                             max_cells=map_max_cells, tiles=lanes)
+    path, data["risk_map"] = figure_risk_map(risk, hotspots, outdir / "risk_map.png", units=units,
+                                             max_cells=map_max_cells)
     written.append(path)
     written.append(figure_hr_split(split, outdir / "hr_split.png", parts_mean=parts_mean))
     table = hotspot_table(hotspots, units)

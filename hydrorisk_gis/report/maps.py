@@ -83,7 +83,10 @@ def read_panel(reader: BandReader, band: str, window, title: str, *, max_cells: 
     """
     r0, r1, c0, c1 = window
     fr, fc = decimation(r1 - r0, c1 - c0, max_cells)
-    values = reader.pooled({band: "max"}, fr, fc, window=window).bands[band]
+    how = {band: "max"}
+    if flow is not None and flow[0] is reader:  # the velocity bands of the same file: one read with the WFT
+        how.update({n: "centre" for n in flow[1]})
+    values = reader.pooled(how, fr, fc, window=window).bands[band]
     panel = Panel(values, (r0, r1, c0, c1), title, fr, fc)
     source = None
     if flow is not None and flow[0] is not None and flow[1]:
@@ -149,10 +152,14 @@ def figure_wft_flow(wft_path: Path, class_info: dict, path: Path, *, routing_pat
         reader = BandReader(wft_path, what="WFT raster", tiles=tiles)
     routing = BandReader(routing_path, what="routing raster", tiles=tiles) if routing_path is not None else None
     flow = _flow_source(reader, routing)
+    whole = (0, grid.height, 0, grid.width)
+    # one pass: the statistics (deepest film, extent) with the whole-grid panel and its arrows of the same file
+    fr, fc = decimation(grid.height, grid.width, max_cells)
+    reader.scan(stats=[band], pooled={band: "max", **({n: "centre" for n in flow[1]} if flow[0] is reader else {})},
+                f_rows=fr, f_cols=fc)
     stats = reader.stats(band)
     peak = stats["argmax"] if stats["argmax"] is not None else (grid.height // 2, grid.width // 2)
     half = int(round(ZOOM_HALF_M / grid.resolution_m))
-    whole = (0, grid.height, 0, grid.width)
     candidate = zoom_window(grid, peak, half)
     near = reader.window([band], *candidate)[band]
     zoom = tuple(int(v) for v in valid_window(np.isfinite(near), peak, half, origin=candidate[::2],
@@ -235,7 +242,7 @@ def _draw_arrows(ax, panel: Panel, grid, aspect, arrows_per_axis: int) -> None:
                   scale=2.5 * arrows_per_axis, pivot="middle", color="k", width=0.0015, headwidth=4)
 
 
-def figure_risk_map(risk_path: Path, hotspots, path: Path, *, units: ReportUnits | None = None,
+def figure_risk_map(risk_path: Path | BandReader, hotspots, path: Path, *, units: ReportUnits | None = None,
                     max_cells: int | None = None, tiles: list | None = None) -> tuple[Path, dict]:
     """H_R per cell and its film part in the classes of the QGIS style, hotspots outlined (and a zoom on hotspot 1).
 
@@ -246,8 +253,9 @@ def figure_risk_map(risk_path: Path, hotspots, path: Path, *, units: ReportUnits
 
     Parameters
     ----------
-    risk_path : Path
-        risk.tif (bands ``hydroplaning_risk`` and ``hydroplaning_risk_film``).
+    risk_path : Path or BandReader
+        risk.tif (bands ``hydroplaning_risk`` and ``hydroplaning_risk_film``), or a reader
+        of it (whose kept statistics and panels are not read again; *tiles* is then its own).
     hotspots : GeoDataFrame or None
         The ``hotspots`` layer of risk.gpkg.
     units : ReportUnits
@@ -271,13 +279,17 @@ def figure_risk_map(risk_path: Path, hotspots, path: Path, *, units: ReportUnits
     from hydrorisk_gis.io.qgis_styles import risk_ramp
 
     units = units or ReportUnits("si")
-    reader = BandReader(risk_path, what="risk raster", tiles=tiles)
+    reader = risk_path if isinstance(risk_path, BandReader) else BandReader(risk_path, what="risk raster", tiles=tiles)
     grid = reader.grid
     film = "hydroplaning_risk_film" if reader.has("hydroplaning_risk_film") else None
     ramp = risk_ramp()
     cmap = ListedColormap(ramp.colors)
     norm = BoundaryNorm(ramp.breaks, cmap.N)
     whole = (0, grid.height, 0, grid.width)
+    # one pass for the extent of H_R and both whole-grid panels (kept by the reader)
+    fr, fc = decimation(grid.height, grid.width, max_cells)
+    reader.scan(stats=["hydroplaning_risk"], pooled={b: "max" for b in ("hydroplaning_risk", film) if b},
+                f_rows=fr, f_cols=fc)
     specs = [("hydroplaning_risk", whole, "H_R, all mechanisms — whole grid")]
     focus = film or "hydroplaning_risk"
     if film:

@@ -106,9 +106,9 @@ def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str,
     """
     import json
 
-    import rasterio
     from hydrorisk_gis.io.rasters import gdal_cache, open_raster
     from hydrorisk_gis.ops.aggregate import wft_class_split
+    from hydrorisk_gis.report.grids import open_for_read
 
     for path, what in ((potential, "potential.tif"), (rain_classes, "rain_classes.tif")):
         if not Path(path).is_file():
@@ -141,7 +141,8 @@ def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str,
     sums = np.zeros((len(classes), 3))
     n_cells = 0
     n_read = len(hp_bands) + len(mech_bands) + len(classes)
-    with rasterio.open(potential) as psrc, rasterio.open(rain_classes) as rsrc, \
+    # GDAL's decoding threads: a window of several blocks is decoded straight into the array (grids.open_for_read)
+    with open_for_read(potential) as psrc, open_for_read(rain_classes) as rsrc, \
             gdal_cache(_cache_mb(psrc, rsrc, n_read, block_values)):
         present_mech = [b for b in mech_bands if b in pnames]
         for win in block_windows(psrc, n_read, block_values):
