@@ -154,40 +154,41 @@ _COMPILED = {}
 _COMPILE_LOCK = threading.Lock()
 
 
-def _ufuncs():
-    """Compile (or load from numba's cache) the serial and parallel ufuncs, and the
-    scalar distance (``"scalar"``, for other compiled kernels), on first use, so that
-    importing the package does not pay for numba."""
-    if not _COMPILED:
+def _compiled(name):
+    """The compiled form *name* of the distance, built (or loaded from numba's cache) on
+    first use so that importing the package does not pay for numba: ``"serial"`` and
+    ``"parallel"`` ufuncs, or ``"scalar"`` (the njit function, for other compiled kernels).
+    Each is built only when asked for: the parallel ufunc alone takes seconds to load."""
+    if name not in _COMPILED:
         with _COMPILE_LOCK:
-            if not _COMPILED:
+            if name not in _COMPILED:
                 from numba import njit, vectorize
 
                 global _root
-                _root = njit(cache=True)(_root)
-                serial = vectorize(_SIGNATURE, nopython=True, cache=True)(_signed_distance_scalar)
-                parallel = vectorize(_SIGNATURE, target="parallel", cache=True)(
-                    _signed_distance_scalar)
-                # the scalar function itself, for compiled callers (kernels.spread)
-                scalar = njit(cache=True, nogil=True)(_signed_distance_scalar)
-                _COMPILED.update(serial=serial, parallel=parallel, scalar=scalar)
-    return _COMPILED
+                if not hasattr(_root, "py_func"):  # not yet an njit dispatcher
+                    _root = njit(cache=True, nogil=True)(_root)
+                if name == "scalar":
+                    _COMPILED[name] = njit(cache=True, nogil=True)(_signed_distance_scalar)
+                elif name == "serial":
+                    _COMPILED[name] = vectorize(_SIGNATURE, nopython=True, cache=True)(_signed_distance_scalar)
+                else:
+                    _COMPILED[name] = vectorize(_SIGNATURE, target="parallel", cache=True)(_signed_distance_scalar)
+    return _COMPILED[name]
 
 
 def compiled_signed_distance():
     """The signed distance (x, y, semi-axis x, semi-axis y) → float of :func:`distance_to_ellipse`
     as a numba-compiled scalar function, for other compiled kernels (``kernels.spread``)."""
-    return _ufuncs()["scalar"]
+    return _compiled("scalar")
 
 
 def _evaluate(x, y, a, b):
     size = np.broadcast_shapes(np.shape(x), np.shape(y), np.shape(a), np.shape(b))
     n = int(np.prod(size)) if size else 1
     # Inside worker threads (e.g. Dask) the caller already runs in parallel: stay serial.
-    kernels = _ufuncs()
     if n >= PARALLEL_THRESHOLD and threading.current_thread() is threading.main_thread():
-        return kernels["parallel"](x, y, a, b)
-    return kernels["serial"](x, y, a, b)
+        return _compiled("parallel")(x, y, a, b)
+    return _compiled("serial")(x, y, a, b)
 
 
 def distance_to_ellipse(x, y, *, semi_axis_x, semi_axis_y):
