@@ -109,13 +109,24 @@ class GridSpec:
         )
 
 
-def open_raster(path: str | os.PathLike, *, what: str = "raster"):
-    """Open *path* with rasterio, turning failures into one clear :class:`DataFileError`."""
+#: GDAL threads decoding a read that spans several blocks (the ``NUM_THREADS`` open option):
+#: besides the threads, GDAL then decodes a pixel-interleaved block straight into the
+#: caller's array instead of through the block cache band by band, which is most of the
+#: gain (a 4 km corridor's potential.tif, 67 bands, three 2048 x 81 windows: 1.1 -> 0.45 CPU s)
+DECODE_THREADS = 2
+
+
+def open_raster(path: str | os.PathLike, *, what: str = "raster", decode_threads: int | None = None):
+    """Open *path* with rasterio, turning failures into one clear :class:`DataFileError`.
+
+    *decode_threads* (e.g. :data:`DECODE_THREADS`) lets GDAL decode a read that spans
+    several blocks on that many threads (the ``NUM_THREADS`` open option): the same values.
+    """
     path = Path(path)
     if not path.exists():
         raise DataFileError(f"{what} '{path}' does not exist; check the path")
     try:
-        return rasterio.open(path)
+        return rasterio.open(path, **({"NUM_THREADS": int(decode_threads)} if decode_threads else {}))
     except RasterioIOError as exc:
         raise DataFileError(f"{what} '{path}' is not a raster GDAL can read ({exc}); give a GeoTIFF or another GDAL raster") from None
 

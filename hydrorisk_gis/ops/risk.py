@@ -29,7 +29,8 @@ import rasterio
 from hydrorisk_gis.errors import ConfigError, DataFileError, GridMismatchError, InvalidArgumentError
 from hydrorisk_gis.io.atomic import atomic_output, write_json
 from hydrorisk_gis.io.contracts import hp_band, mechanism_band, risk_band_names
-from hydrorisk_gis.io.rasters import GridSpec, gdal_cache, open_raster, read_grid_spec, require_same_grid
+from hydrorisk_gis.io.rasters import (DECODE_THREADS, GridSpec, gdal_cache, open_raster, read_grid_spec,
+                                      require_same_grid)
 from hydrorisk_gis.kernels.friction import MECHANISMS
 from hydrorisk_gis.kernels.sums import ExactSum
 from hydrorisk_gis.ops.potential import (DEFAULT_TILE_COLS, PotentialInputs, evaluate_cells, load_block,
@@ -139,7 +140,8 @@ def risk_tile(spec: RiskTileSpec, tile) -> dict:
     p_vehicle = np.asarray(spec.p_vehicle)
     win = tile.window
     ncell = tile.nr * tile.nc
-    with rasterio.open(spec.potential) as psrc, rasterio.open(spec.rain_classes) as rsrc:
+    with open_raster(spec.potential, decode_threads=DECODE_THREADS) as psrc, \
+            open_raster(spec.rain_classes, decode_threads=DECODE_THREADS) as rsrc:
         # every band in one read: a pixel-interleaved block is decoded once, not once per band
         stack = psrc.read(list(spec.hp_index + spec.mech_index + spec.extra_index), window=win)
         pw = rsrc.read(list(spec.p_index), window=win).astype(np.float64).reshape(n_w, -1)
