@@ -48,7 +48,7 @@ from rasterio.windows import Window
 from hydrorisk_gis.errors import ConfigError, DataFileError, GridMismatchError, InvalidArgumentError
 from hydrorisk_gis.io.atomic import atomic_output
 from hydrorisk_gis.io.contracts import OPERATING, hp_band, mechanism_band, potential_band_names  # noqa: F401
-from hydrorisk_gis.io.rasters import (GridSpec, gdal_cache, gtiff_profile, open_raster, read_grid_spec, require_projected_metres,
+from hydrorisk_gis.io.rasters import (DECODE_THREADS, GridSpec, gdal_cache, gtiff_profile, open_raster, read_grid_spec, require_projected_metres,
                                       require_same_grid)
 from hydrorisk_gis.kernels.friction import MECHANISMS, PEAK_SLIP_RATIO, WET_GRIP_MAX_MM
 
@@ -218,7 +218,7 @@ def _band_index(src, name: str, path: Path) -> int:
 
 
 def _read_window(path: Path, r0: int, nr: int, c0: int, nc: int, band: int | str = 1) -> np.ndarray:
-    with open_raster(path) as src:
+    with open_raster(path, decode_threads=DECODE_THREADS) as src:
         b = _band_index(src, band, path) if isinstance(band, str) else band
         return src.read(b, window=Window(c0, r0, nc, nr), masked=True).astype(np.float64).filled(np.nan)
 
@@ -302,7 +302,7 @@ def load_block(inputs: PotentialInputs, grid: GridSpec, r0: int, nr: int, c0: in
     """
     nc = grid.width - c0 if nc is None else nc
     op = {}
-    with open_raster(inputs.operating, what="operating raster") as src:
+    with open_raster(inputs.operating, what="operating raster", decode_threads=DECODE_THREADS) as src:
         for name in OPERATING_READS:
             b = _band_index(src, name, inputs.operating)
             op[name] = src.read(b, window=Window(c0, r0, nc, nr), masked=True).astype(np.float64).filled(np.nan)
