@@ -64,6 +64,13 @@ GPKG_VERSION = "1.3"
 NODATA = -9999.0
 #: Name of the project stored in the GeoPackage.
 DEFAULT_PROJECT_NAME = "risk"
+#: GDAL configuration while the raster tables are written; neither changes a byte of the tables.
+#: ``GDAL_VALIDATE_CREATION_OPTIONS=NO``: the GPKG driver encodes every tile as a small TIFF
+#: through GDAL's GTiff driver, which otherwise parses its creation-option list (XML) again for
+#: each tile (about 15 % of the raster tables' time; the options here are fixed, tested ones).
+#: ``OGR_SQLITE_SYNCHRONOUS=OFF``: SQLite does not wait for each commit to reach the disk; safe
+#: because the GeoPackage is built under a temporary name and moved into place when complete.
+RASTER_TABLE_GDAL_CONFIG = {"GDAL_VALIDATE_CREATION_OPTIONS": "NO", "OGR_SQLITE_SYNCHRONOUS": "OFF"}
 
 
 def _parse_time(text: str, what: str) -> datetime:
@@ -246,7 +253,8 @@ def _write_raster_table(path: Path, layer: RasterLayer, grid: GridSpec) -> None:
     import rasterio
     from rasterio.enums import Resampling
 
-    with rasterio.open(path, "w", driver="GPKG", width=grid.width, height=grid.height, count=1, dtype="float32",
+    with rasterio.Env(**RASTER_TABLE_GDAL_CONFIG), \
+            rasterio.open(path, "w", driver="GPKG", width=grid.width, height=grid.height, count=1, dtype="float32",
                        crs=grid.crs, transform=grid.transform, nodata=NODATA, RASTER_TABLE=layer.name,
                        RASTER_IDENTIFIER=layer.name, RASTER_DESCRIPTION=f"{layer.description} ({layer.units})",
                        APPEND_SUBDATASET="YES", TILE_FORMAT="TIFF", BLOCKSIZE=COG_BLOCK, UOM=layer.units,
@@ -282,6 +290,26 @@ def _describe_cog_source(dst, layer: RasterLayer) -> None:
     dst.update_tags(1, description=layer.description)
 
 
+def _stage_group(path: Path, windows: tuple, layers: list[RasterLayer], targets: list[Path], profile: dict) -> None:
+    """Stage *layers* (bands of *path* over *windows*) into *targets*: each window read once for all the bands."""
+    from contextlib import ExitStack
+
+    import rasterio
+
+    bands = [layer.values.band for layer in layers]
+    read = list(dict.fromkeys(bands))  # each band once, in the order first asked
+    with ExitStack() as files:
+        src = files.enter_context(rasterio.open(path))
+        dsts = [files.enter_context(rasterio.open(target, "w", **profile)) for target in targets]
+        for window in windows:
+            block = src.read(read, window=window, masked=True).astype(np.float64).filled(np.nan)
+            for dst, band in zip(dsts, bands):
+                values = block[read.index(band)]
+                dst.write(np.where(np.isfinite(values), values, NODATA).astype(np.float32), 1, window=window)
+        for dst, layer in zip(dsts, layers):
+            _describe_cog_source(dst, layer)
+
+
 def stage_layers(layers: list[RasterLayer], grid: GridSpec, folder: str | os.PathLike) -> list[RasterLayer]:
     """The *layers* with each :class:`BandSource` copied to ``<folder>/<name>.tif``, every source block decoded once.
 
@@ -294,13 +322,10 @@ def stage_layers(layers: list[RasterLayer], grid: GridSpec, folder: str | os.Pat
     them) carrying the layer's name, unit and description.  The layers returned read
     those files (``BandSource.staged``): the raster table reads them without inflating,
     and the COG is copied from them directly.  Layers holding arrays, or already staged,
-    are returned as they are.  Memory: one window of the staged bands; disk: the
-    windows of every layer, uncompressed (4 bytes a cell).  The caller removes *folder*.
+    are returned as they are.  Memory: one window of the staged bands; disk: the windows
+    of every layer, uncompressed (4 bytes a cell).  The caller removes *folder*.
     """
     import dataclasses
-    from contextlib import ExitStack
-
-    import rasterio
 
     folder = Path(folder)
     groups: dict[tuple, list[int]] = {}
@@ -313,19 +338,8 @@ def stage_layers(layers: list[RasterLayer], grid: GridSpec, folder: str | os.Pat
     out = list(layers)
     profile = _cog_source_profile(grid)
     for (path, windows), members in groups.items():
-        bands = [layers[i].values.band for i in members]
-        read = list(dict.fromkeys(bands))  # each band once, in the order first asked
         targets = [folder / f"{layers[i].name}.tif" for i in members]
-        with ExitStack() as files:
-            src = files.enter_context(rasterio.open(path))
-            dsts = [files.enter_context(rasterio.open(target, "w", **profile)) for target in targets]
-            for window in windows:
-                block = src.read(read, window=window, masked=True).astype(np.float64).filled(np.nan)
-                for dst, band in zip(dsts, bands):
-                    values = block[read.index(band)]
-                    dst.write(np.where(np.isfinite(values), values, NODATA).astype(np.float32), 1, window=window)
-            for dst, i in zip(dsts, members):
-                _describe_cog_source(dst, layers[i])
+        _stage_group(path, windows, [layers[i] for i in members], targets, profile)
         for i, target in zip(members, targets):
             out[i] = dataclasses.replace(layers[i], values=BandSource(target, 1, grid.shape, windows, staged=True))
     return out

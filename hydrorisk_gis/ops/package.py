@@ -897,7 +897,7 @@ def _build_package(work, *, cleanup, output, rasters_dir, tables_dir, config_pat
         written.append(write_csv(seg_table, csvs["segments"]))
         written.append(write_csv(hot_table, csvs["hotspots"]))
         for layer in layers:
-            tif = write_tiled_geotiff(rasters_dir / f"{layer.name}.tif", layer, grid)
+            tif = write_tiled_geotiff(rasters_dir / f"{layer.name}.tif", layer, grid)  # copied from the staged file
             written.append(tif)
             written.append(write_qml_sidecar(tif, layer.name))
     return {"cells": int(grid.width * grid.height), "segments": int(len(seg_stats)), "hotspots": int(len(hotspots)),
