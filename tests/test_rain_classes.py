@@ -377,6 +377,31 @@ def test_bilinear_onto_tiny_working_grid():
     assert np.all(np.isfinite(out))
 
 
+@pytest.mark.parametrize("on_lattice", [True, False])
+def test_a_stack_warps_as_its_bands_one_by_one(on_lattice):
+    """Bands on one source grid warped together (one coordinate transformation) get the bits
+    each gets alone, on and off the working lattice, in a window too (the rain_tile path)."""
+    cell = 1 / 120
+    src_t = from_origin(-81.95, 26.75, cell, cell)
+    rng = np.random.default_rng(4)
+    stack = rng.uniform(20, 120, (3, 12, 14))
+    stack[1, 3:5, 6:9] = np.nan  # nodata in one band only
+    to_utm = Transformer.from_crs(4269, 26917, always_xy=True)
+    x0, y0 = to_utm.transform(-81.93, 26.73)
+    if on_lattice:
+        x0, y0 = math.floor(x0 / 0.25) * 0.25, math.floor(y0 / 0.25) * 0.25
+    else:
+        x0, y0 = x0 + 0.013, y0 - 0.071
+    grid = GridSpec(from_origin(x0, y0, 0.25, 0.25), CRS.from_epsg(26917), 300, 700)
+    window = dict(row_off=37, rows=150, col_off=410, cols=260)
+    together = resample_onto(stack, src_t, CRS.from_epsg(4269), grid, **window)
+    assert together.shape == (3, 150, 260)
+    for band in range(3):
+        alone = resample_onto(stack[band], src_t, CRS.from_epsg(4269), grid, **window)
+        assert np.array_equal(together[band], alone, equal_nan=True)
+    assert np.isfinite(together).mean() > 0.5
+
+
 # --- the command ------------------------------------------------------------------------
 
 def _like_raster(path, crs, x0, y0, n=8, res=0.5):

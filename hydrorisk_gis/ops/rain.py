@@ -167,7 +167,10 @@ def resample_onto(values: np.ndarray, src_transform, src_crs, grid: GridSpec, *,
     """Bilinear resampling of a source array onto (a window of) the working grid.
 
     The window is rows [row_off, row_off + rows) and columns [col_off, col_off + cols)
-    (default: to the grid's last row / column); the result has its shape.
+    (default: to the grid's last row / column); the result has its shape. *values* may
+    be a stack (bands, rows, cols) of arrays on the same source grid (e.g. the
+    recurrence intervals of one frequency atlas): one warp then resamples every band,
+    the coordinate transformation computed once, each band the values it gets alone.
 
     Works when the working grid is far smaller than one source cell (GDAL samples the
     source at each destination cell centre). NaN is nodata on both sides.
@@ -185,8 +188,9 @@ def resample_onto(values: np.ndarray, src_transform, src_crs, grid: GridSpec, *,
     """
     rows = grid.height - row_off if rows is None else rows
     cols = grid.width - col_off if cols is None else cols
-    out = np.full((rows, cols), np.nan, dtype=np.float64)
     source = np.ascontiguousarray(values, dtype=np.float64)
+    lead = source.shape[:-2]  # () for one array, (bands,) for a stack
+    out = np.full(lead + (rows, cols), np.nan, dtype=np.float64)
 
     def warp(dst, dst_transform):
         reproject(source=source, destination=dst, src_transform=src_transform, src_crs=src_crs, src_nodata=np.nan,
@@ -203,15 +207,15 @@ def resample_onto(values: np.ndarray, src_transform, src_crs, grid: GridSpec, *,
     size = RESAMPLE_BLOCK_CELLS
     row0 += row_off
     col0 += col_off
-    block = np.empty((size, size), dtype=np.float64)
+    block = np.empty(lead + (size, size), dtype=np.float64)
     for br in range(row0 // size, (row0 + rows - 1) // size + 1):
         for bc in range(col0 // size, (col0 + cols - 1) // size + 1):
             block.fill(np.nan)
             warp(block, Affine(res_x, 0.0, bc * size * res_x, 0.0, -res_y, -(br * size) * res_y))
             r_lo, r_hi = max(br * size, row0), min((br + 1) * size, row0 + rows)
             c_lo, c_hi = max(bc * size, col0), min((bc + 1) * size, col0 + cols)
-            out[r_lo - row0:r_hi - row0, c_lo - col0:c_hi - col0] = \
-                block[r_lo - br * size:r_hi - br * size, c_lo - bc * size:c_hi - bc * size]
+            out[..., r_lo - row0:r_hi - row0, c_lo - col0:c_hi - col0] = \
+                block[..., r_lo - br * size:r_hi - br * size, c_lo - bc * size:c_hi - bc * size]
     return out
 
 
@@ -594,6 +598,22 @@ def _fit_cells(spec: RainTileSpec, table, wet, rain, *, tile, footprint, table_t
     return detail, {q: np.concatenate([c[q] for c in clim]) for q in clim[0]}
 
 
+def _resample_grids(grids, grid: GridSpec, window: dict) -> np.ndarray:
+    """The intensities of *grids* on a window of *grid*, (len(grids), rows, cols): the grids
+    on the same source grid (transform, CRS, shape) warped together, one warp a group."""
+    out = [None] * len(grids)
+    groups: dict = {}
+    for i, g in enumerate(grids):
+        groups.setdefault((tuple(g.transform), str(g.crs), g.intensity_mm_h.shape), []).append(i)
+    for members in groups.values():
+        first = grids[members[0]]
+        stack = np.stack([grids[i].intensity_mm_h for i in members])
+        warped = resample_onto(stack, first.transform, first.crs, grid, **window)
+        for k, i in enumerate(members):
+            out[i] = warped[k]
+    return np.stack(out)
+
+
 def rain_tile(spec: RainTileSpec, tile) -> dict:
     """One tile of rain_classes.tif and its partial statistics (a task of ``ops.blocks``).
 
@@ -618,7 +638,7 @@ def rain_tile(spec: RainTileSpec, tile) -> dict:
             r_cells = np.broadcast_to(_on_cells(annual.block(grid, **window), footprint), (n,))
     else:
         grids = spec.grids
-        table_tile = np.stack([resample_onto(g.intensity_mm_h, g.transform, g.crs, grid, **window) for g in grids])
+        table_tile = _resample_grids(grids, grid, window)
         table = table_tile[:, footprint]
         with np.errstate(invalid="ignore"):
             nonmono = np.all(np.isfinite(table), axis=0) & np.any(np.diff(table, axis=0) <= 0, axis=0)
