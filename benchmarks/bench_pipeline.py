@@ -275,6 +275,11 @@ def _fmt_table(res: dict) -> str:
         lines.append("")
         lines.append(f"End to end: {pave / res['wall_s']:,.0f} pavement cells per wall second, "
                      f"{pave / res['cpu_s']:,.0f} per CPU second (all jobs and Snakemake).")
+        demo = res["rules"].get("demo_data")
+        if demo and demo["s"] < res["wall_s"]:
+            # demo_data writes the synthetic inputs (DEM, scan, network, rainfall): an agency's run starts from its own
+            lines.append(f"Without the synthetic inputs (`demo_data`, {demo['s']:.1f} s): "
+                         f"{pave / (res['wall_s'] - demo['s']):,.0f} pavement cells per wall second.")
     return "\n".join(lines)
 
 
