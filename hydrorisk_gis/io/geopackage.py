@@ -128,18 +128,23 @@ def _gdal_time(when: datetime) -> str:
 
 @contextlib.contextmanager
 def _gdal_current_date(when: datetime):
-    """Make GDAL (rasterio's and pyogrio's, which may be two libraries) stamp *when* as the current date."""
+    """Make GDAL (rasterio's and pyogrio's, which may be two libraries) stamp *when* as the current date.
+
+    pyogrio's GDAL also gets ``OGR_SQLITE_SYNCHRONOUS=OFF`` meanwhile (see
+    :data:`RASTER_TABLE_GDAL_CONFIG`: the file is a temporary until complete).
+    """
     import pyogrio
     import rasterio
 
     text = _gdal_time(when)
-    before = pyogrio.get_gdal_config_option("OGR_CURRENT_DATE")
-    pyogrio.set_gdal_config_options({"OGR_CURRENT_DATE": text})
+    keys = ("OGR_CURRENT_DATE", "OGR_SQLITE_SYNCHRONOUS")
+    before = {key: pyogrio.get_gdal_config_option(key) for key in keys}
+    pyogrio.set_gdal_config_options({"OGR_CURRENT_DATE": text, "OGR_SQLITE_SYNCHRONOUS": "OFF"})
     try:
         with rasterio.Env(OGR_CURRENT_DATE=text):
             yield
     finally:
-        pyogrio.set_gdal_config_options({"OGR_CURRENT_DATE": before})
+        pyogrio.set_gdal_config_options(before)
 
 
 @dataclass(frozen=True)
@@ -272,6 +277,7 @@ def _write_raster_table(path: Path, layer: RasterLayer, grid: GridSpec) -> None:
     # ancillary row does not exist yet), so record it where the gridded-coverage extension
     # keeps it: gpkg_2d_gridded_coverage_ancillary.data_null (GDAL reads it back as nodata).
     with sqlite3.connect(path) as db:
+        db.execute("PRAGMA synchronous = OFF")  # as OGR_SQLITE_SYNCHRONOUS: the file is a temporary until complete
         db.execute("UPDATE gpkg_2d_gridded_coverage_ancillary SET data_null = ? WHERE tile_matrix_set_name = ?",
                    (NODATA, layer.name))
     db.close()
