@@ -252,3 +252,29 @@ def test_staging_folder_beside_the_output(tmp_path):
         assert folder.parent == tmp_path / "a" and folder.name.startswith(".risk.") and folder.is_dir()
         (folder / "x.tif").write_bytes(b"x")
     assert not folder.exists()
+
+
+def test_a_full_disk_while_staging_is_one_line_and_leaves_nothing(work, tmp_path):
+    """No file above 1 MB can be written (RLIMIT_FSIZE, the error a full disk gives takes the same path): a staged
+    layer (13 tiles of 256 KB) cannot be; one line naming it, exit 2, no staging folder or output left."""
+    import os
+    import resource
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    def limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 20, 1 << 20))
+
+    out = tmp_path / "out"
+    repo = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(repo), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-m", "hydrorisk_gis.cli", "package", "--work", str(work), "-o",
+                           str(out / "risk.gpkg"), "--timestamp", "2024-01-01T00:00:00Z"], env=env,
+                          capture_output=True, text=True, timeout=300, preexec_fn=limit)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-1500:]
+    line = [x for x in proc.stderr.splitlines() if "cannot write" in x]
+    assert len(line) == 1 and ".stage" in line[0] and "free space" in line[0], proc.stderr[-1500:]
+    assert list(out.iterdir()) == []

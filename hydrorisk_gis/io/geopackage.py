@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from hydrorisk_gis.errors import ConfigError, DataFileError, GridMismatchError
-from hydrorisk_gis.io.atomic import atomic_output
+from hydrorisk_gis.io.atomic import DISK_FULL_ERRNOS, atomic_output, disk_full_message
 from hydrorisk_gis.io.qgis_project import ProjectLayer, project_qgs_xml, project_qgz_bytes, store_project
 from hydrorisk_gis.io.qgis_styles import (VECTOR_STYLES, pseudocolor_raster_qml, ramp_for, vector_style,
                                           vector_style_sld)
@@ -345,7 +345,15 @@ def stage_layers(layers: list[RasterLayer], grid: GridSpec, folder: str | os.Pat
     profile = _cog_source_profile(grid)
     for (path, windows), members in groups.items():
         targets = [folder / f"{layers[i].name}.tif" for i in members]
-        _stage_group(path, windows, [layers[i] for i in members], targets, profile)
+        try:
+            _stage_group(path, windows, [layers[i] for i in members], targets, profile)
+        except OSError as exc:  # a full disk: one line (the caller removes the folder), as atomic_output says it
+            if exc.errno in DISK_FULL_ERRNOS:
+                raise DataFileError(disk_full_message(exc, targets[0])) from None
+            if exc.errno is None and "write failed" in str(exc).lower():  # GDAL's (rasterio's) write error
+                raise DataFileError(disk_full_message(OSError(None, f"GDAL's write failed ({exc})"), targets[0],
+                                                      certain=False)) from None
+            raise
         for i, target in zip(members, targets):
             out[i] = dataclasses.replace(layers[i], values=BandSource(target, 1, grid.shape, windows, staged=True))
     return out
