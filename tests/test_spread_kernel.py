@@ -77,7 +77,7 @@ def test_compiled_chain_equals_the_vectorised_kernels(surface_wet, nodes):
                                 tan_cross=c["tan_cross"], offsets_kmh=offsets, weights=weights, a_brk_g=a_brk,
                                 alpha=0.2, beta=-5.0, f60=c["f60"], mpd_mm=c["mpd"], mu_dry=c["mu_dry"],
                                 v_p_kmh=c["v_p"], eta_x=0.9, eta_y=0.75, surface_wet=surface_wet,
-                                peak_slip_ratio=0.15, wet_grip_max_mm=0.5)
+                                peak_slip_ratio=0.15, wet_grip_max_mm=0.5, pm_nodes=True)
     np.testing.assert_allclose(got["pm_nodes_g"], want_pm, rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(got["h_p"], want_hp, rtol=1e-13, atol=1e-15)
     assert np.array_equal(np.isnan(got["h_p"]), np.isnan(c["wft"])[None].repeat(3, 0))
@@ -110,7 +110,7 @@ def test_friction_table_per_node():
     got = potential_over_speeds(c["speed"], c["wft"], curvature_1_m=c["curvature"], tan_grade=c["tan_grade"],
                                 tan_cross=c["tan_cross"], offsets_kmh=offsets, weights=weights, a_brk_g=a_brk,
                                 alpha=0.25, beta=-3.0, mu_x_nodes=np.stack([x for x, _ in nodes]),
-                                mu_y_nodes=np.stack([y for _, y in nodes]))
+                                mu_y_nodes=np.stack([y for _, y in nodes]), pm_nodes=True)
     np.testing.assert_allclose(got["h_p"], want_hp, rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(got["pm_nodes_g"], want_pm, rtol=1e-13, atol=1e-15)
 

@@ -54,8 +54,8 @@ def _log_add_exp0(t):
 
 def _spread_sum(mean_speed, wft, f60, mpd, mu_dry, v_p, curvature, tan_grade, tan_cross,
                 offsets, weights, a_brk, eta_x, eta_y, exponent, log_alpha, surface_wet, slip, wet_grip_max,
-                use_table, mu_x_nodes, mu_y_nodes, centre,
-                h_p, pm_nodes, hp_centre, mu_x_centre, mu_y_centre, a_y_centre):
+                use_table, mu_x_nodes, mu_y_nodes, centre, keep_nodes,
+                h_p, pm_nodes, pm_centre, hp_centre, mu_x_centre, mu_y_centre, a_y_centre):
     n_cells = mean_speed.shape[0]
     n_nodes = offsets.shape[0]
     n_scen = a_brk.shape[0]
@@ -107,8 +107,10 @@ def _spread_sum(mean_speed, wft, f60, mpd, mu_dry, v_p, curvature, tan_grade, ta
                     hp = 1.0
                 if weights[j] != 0.0:
                     h_p[s, i] += weights[j] * hp
-                pm_nodes[s, j, i] = pm
+                if keep_nodes:
+                    pm_nodes[s, j, i] = pm
                 if j == centre:
+                    pm_centre[s, i] = pm
                     hp_centre[s, i] = hp
             if j == centre:
                 mu_x_centre[i] = mu_x
@@ -144,7 +146,7 @@ def _cells(name, value, n, **bounds):
 def potential_over_speeds(mean_speed_kmh, wft_mm, *, curvature_1_m, tan_grade, tan_cross, offsets_kmh, weights,
                           a_brk_g, alpha, beta, f60=None, mpd_mm=None, mu_dry=None, v_p_kmh=None, eta_x=1.0,
                           eta_y=1.0, surface_wet=False, peak_slip_ratio=0.15, wet_grip_max_mm=0.5,
-                          mu_x_nodes=None, mu_y_nodes=None, centre=None) -> dict:
+                          mu_x_nodes=None, mu_y_nodes=None, centre=None, pm_nodes=False) -> dict:
     """H_P averaged over the speed nodes, and PM at each node, for one vehicle and one WFT class.
 
     Parameters
@@ -176,12 +178,15 @@ def potential_over_speeds(mean_speed_kmh, wft_mm, *, curvature_1_m, tan_grade, t
         μ_x, μ_y at every node from a friction table (then the friction inputs are unused).
     centre : int, keyword-only
         Index of the node at the mean speed (offset 0); default the first zero offset.
+    pm_nodes : bool, keyword-only
+        Also return PM at every node (``pm_nodes_g``).
 
     Returns
     -------
     dict
-        ``h_p`` (S, N): Σ_j w_j H_P,j capped at 1; ``pm_nodes_g`` (S, J, N); at the centre node
-        ``pm_g`` and ``h_p_mean_speed`` (S, N), ``mu_x``, ``mu_y``, ``a_y_g`` (N,).
+        ``h_p`` (S, N): Σ_j w_j H_P,j capped at 1; at the centre node ``pm_g`` and
+        ``h_p_mean_speed`` (S, N), ``mu_x``, ``mu_y``, ``a_y_g`` (N,) (NaN without a centre node);
+        with *pm_nodes* also ``pm_nodes_g`` (S, J, N).
     """
     offsets = np.ascontiguousarray(check_range("offsets_kmh", offsets_kmh, hint="speed offsets in km/h"),
                                    dtype=np.float64).ravel()
@@ -231,12 +236,15 @@ def potential_over_speeds(mean_speed_kmh, wft_mm, *, curvature_1_m, tan_grade, t
     if centre is None:
         zero = np.flatnonzero(offsets == 0.0)
         centre = int(zero[0]) if zero.size else -1
-    out = {"h_p": np.empty((n_s, n)), "pm_nodes_g": np.empty((n_s, n_j, n)), "h_p_mean_speed": np.full((n_s, n), np.nan),
+    out = {"h_p": np.empty((n_s, n)), "pm_g": np.full((n_s, n), np.nan), "h_p_mean_speed": np.full((n_s, n), np.nan),
            "mu_x": np.full(n, np.nan), "mu_y": np.full(n, np.nan), "a_y_g": np.full(n, np.nan)}
+    # PM at every node only when asked (S x J x N doubles: 128 MB for a tile of a million cells)
+    nodes_out = np.empty((n_s, n_j, n)) if pm_nodes else np.empty((1, 1, 1))
     if n:
         _kernel()(speed, wft, f60_c, mpd_c, mu_dry_c, v_p_c, kappa, grade, cross, offsets, weights, a_brk,
                   eta_x, eta_y, -4.0 * alpha * beta, math.log(alpha), bool(surface_wet), slip, limit,
-                  use_table, mu_x_n, mu_y_n, int(centre),
-                  out["h_p"], out["pm_nodes_g"], out["h_p_mean_speed"], out["mu_x"], out["mu_y"], out["a_y_g"])
-    out["pm_g"] = out["pm_nodes_g"][:, centre] if centre >= 0 else np.full((n_s, n), np.nan)
+                  use_table, mu_x_n, mu_y_n, int(centre), bool(pm_nodes),
+                  out["h_p"], nodes_out, out["pm_g"], out["h_p_mean_speed"], out["mu_x"], out["mu_y"], out["a_y_g"])
+    if pm_nodes:
+        out["pm_nodes_g"] = nodes_out
     return out

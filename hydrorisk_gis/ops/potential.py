@@ -452,7 +452,7 @@ def evaluate_cells(cells: dict, inputs: PotentialInputs, *, detail: bool = False
                 mean_speed, wft, curvature_1_m=cells["curvature_1_m"], tan_grade=tan_grade, tan_cross=tan_cross,
                 offsets_kmh=offsets_kmh, weights=weights, a_brk_g=a_brk, alpha=veh["alpha"], beta=veh["beta"],
                 f60=f60, mpd_mm=mpd, mu_dry=mu_dry, v_p_kmh=v_p, eta_x=veh.get("eta_x", 1.0), eta_y=veh.get("eta_y", 1.0),
-                surface_wet=wc.path is not None, centre=centre, **friction_options, **given)
+                surface_wet=wc.path is not None, centre=centre, pm_nodes=pm_nodes, **friction_options, **given)
             out["h_p"][:, iv, iw] = res["h_p"]
             out["pm_g"][:, iv, iw] = res["pm_g"]
             if pm_nodes:
