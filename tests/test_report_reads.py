@@ -188,6 +188,7 @@ def test_a_scan_reads_each_footprint_cell_once_whatever_it_gathers(stage_file, m
         return real(src, indexes, window)
 
     monkeypatch.setattr(grids, "read_float", counting)
+    monkeypatch.setattr(grids, "READ_VALUES", 1 << 22)  # a tile row of the fixture in one read
     reader = grids.BandReader(path, tiles=tiles)
     # four statistics and two panels pooled by 2 x 4 blocks (which the 256-cell tiles hold whole): one pass
     reader.scan(stats=["a", "b", "c", "d"], pooled={"a": "max", "e": "centre"}, f_rows=2, f_cols=4)

@@ -70,3 +70,15 @@ def test_split_cache_follows_the_window_not_the_width():
     # a striped second file: its strips are the grid's width, shared by the windows
     striped = _cache_mb(_file(64_000, count=67), _file(64_000, block=(16, 64_000)), 35, 1 << 23)
     assert striped == math.ceil(1.25 * (256 * 768 * 67 * 4 + 16 * 64_000 * 7 * 4) / 2 ** 20)
+
+
+def test_split_cache_with_decoding_threads_holds_one_block_of_the_first_file():
+    from hydrorisk_gis.report.split import _cache_mb
+
+    # potential.tif read with GDAL's threads (a window of several tiles bypasses the cache): one tile of
+    # 67 bands stays (a window of one tile goes through the cache), with the second file's tiles of a window
+    direct = _cache_mb(_file(16_081, count=67), _file(16_081), 35, 1 << 23, direct=True, floor_mb=16)
+    assert direct == math.ceil(1.25 * (256 * 256 * 67 * 4 + 2 * 256 * 1024 * 7 * 4) / 2 ** 20)
+    assert direct < _cache_mb(_file(16_081, count=67), _file(16_081), 35, 1 << 23)
+    for width in (64_000, 256_000):
+        assert _cache_mb(_file(width, count=67), _file(width), 35, 1 << 23, direct=True, floor_mb=16) == direct

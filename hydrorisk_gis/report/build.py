@@ -40,9 +40,10 @@ MAP_FILE = "map.html"
 #: Defaults of ``report.map_max_cells`` and ``report.map_max_segments`` (workflow/schemas/config.schema.yaml).
 DEFAULT_MAP_MAX_CELLS = 1_048_576
 DEFAULT_MAP_MAX_SEGMENTS = 20_000
-#: GDAL block cache while the report reads (MiB): the blocks of the window being read (the split reads
-#: its bands in one call per window; a larger cache kept blocks that are not read again).
-GDAL_CACHE_MB = 64
+#: GDAL block cache while the report reads (MiB): the blocks of the window being read (every band of a
+#: window is one read, report.grids.READ_BLOCK_BYTES of blocks at most; a larger cache kept blocks that are
+#: not read again: 64 MiB held 80 MB more at the peak on the 16 km corridor). The split sizes its own.
+GDAL_CACHE_MB = 32
 
 
 def heaviest_class(rain_classes: list[dict]) -> dict:
@@ -164,14 +165,6 @@ def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_seg
     split = wft_class_split_means(work / "potential.tif", work / "rain_classes.tif",
                                   {v.name: v.share for v in params.vehicles}, scenario=params.primary_scenario,
                                   tiles=lanes)
-    risk = BandReader(risk_path, what="risk raster", tiles=lanes)
-    # one pass over risk.tif (pixel-interleaved: a block decodes every band) for the parts' means and
-    # what the risk map draws from the whole grid (its extent and both whole-grid panels)
-    film = part_band("film")
-    fr, fc = decimation(risk.grid.height, risk.grid.width, map_max_cells)
-    risk.scan(stats=["hydroplaning_risk"] + [part_band(m) for m in MECHANISMS],
-              pooled={b: "max" for b in ("hydroplaning_risk", film) if risk.has(b)}, f_rows=fr, f_cols=fc)
-    parts_mean = {m: risk.stats(part_band(m))["mean"] for m in MECHANISMS}
 
     data: dict = {}
     written = []
@@ -183,6 +176,15 @@ def _build_report(work, *, gpkg, outdir, worst_cells, map_max_cells, map_max_seg
     written.append(path)
     path, data["fig5_pe_pm"] = figure_pe_pm(worst, outdir / "fig5_pe_pm.png", vehicles=params.vehicles, units=units)
     written.append(path)
+    # (read here, after the other maps: its panels are not held while they draw)
+    risk = BandReader(risk_path, what="risk raster", tiles=lanes)
+    # one pass over risk.tif (pixel-interleaved: a block decodes every band) for the parts' means and
+    # what the risk map draws from the whole grid (its extent and both whole-grid panels)
+    film = part_band("film")
+    fr, fc = decimation(risk.grid.height, risk.grid.width, map_max_cells)
+    risk.scan(stats=["hydroplaning_risk"] + [part_band(m) for m in MECHANISMS],
+              pooled={b: "max" for b in ("hydroplaning_risk", film) if risk.has(b)}, f_rows=fr, f_cols=fc)
+    parts_mean = {m: risk.stats(part_band(m))["mean"] for m in MECHANISMS}
     path, data["risk_map"] = figure_risk_map(risk, hotspots, outdir / "risk_map.png", units=units,
                                              max_cells=map_max_cells)
     written.append(path)

@@ -42,8 +42,12 @@ import numpy as np
 
 from hydrorisk_gis.ops.package import FOOTPRINT_TILE
 
-#: Values (cells × bands) one read holds at most: 2**22, 32 MiB as float64, whatever the grid's size.
-READ_VALUES = 1 << 22
+#: Values (cells × bands) one read holds at most: 2**20, 8 MiB as float64, whatever the grid's size.
+READ_VALUES = 1 << 20
+#: Bytes of decoded blocks (every band of a pixel-interleaved block) one read meets at most: 8 MiB, a
+#: quarter of the report's GDAL cache (report.build.GDAL_CACHE_MB), so that a read GDAL makes band after
+#: band through its cache (no decoding threads) finds each block there after decoding it once.
+READ_BLOCK_BYTES = 8 << 20
 #: GDAL decoding threads of one read (open option ``NUM_THREADS``). With a thread pool GDAL (3.6 on)
 #: decodes a read over more than one block straight into the array (the GTiff driver's multi-threaded
 #: read), without the block cache; two threads, the cores of the machine the stage is sized for.
@@ -91,11 +95,25 @@ class Pooled:
         return self.f_rows > 1 or self.f_cols > 1
 
 
+def pixel_interleaved(src) -> bool:
+    """Whether the open *src* has several bands in each block (pixel interleaving): reading one decodes them all."""
+    from rasterio.enums import Interleaving
+
+    return src.count > 1 and src.interleaving == Interleaving.pixel
+
+
 def open_for_read(path: str | os.PathLike):
-    """*path* opened with rasterio for the report's reads: GDAL may decode with :data:`DECODE_THREADS` threads."""
+    """*path* opened with rasterio for the report's reads; a pixel-interleaved file with :data:`DECODE_THREADS`.
+
+    The threads spare such a file the block cache's copy of every band (a band-interleaved
+    file has none to spare, and there they only held memory: about 50 MB more at the peak
+    on the 16 km corridor).
+    """
     import rasterio
 
-    return rasterio.open(path, NUM_THREADS=DECODE_THREADS)
+    with rasterio.open(path) as src:
+        pixel = pixel_interleaved(src)
+    return rasterio.open(path, NUM_THREADS=DECODE_THREADS) if pixel else rasterio.open(path)
 
 
 def nodata_cells(raw: np.ndarray, nodata: float | None) -> np.ndarray | None:
@@ -203,6 +221,10 @@ class BandReader:
         with open_raster(self.path, what=what) as src:
             self.names = [d or f"band_{i + 1}" for i, d in enumerate(src.descriptions)]
             self.grid = GridSpec(src.transform, src.crs, src.width, src.height)
+            bh, bw = src.block_shapes[0]
+            pixel = pixel_interleaved(src)
+            #: block rows, columns, bytes of one band's block, whether a block holds every band
+            self._blocks = (bh, bw, bh * bw * np.dtype(src.dtypes[0]).itemsize, pixel, src.count)
         self._stats: dict[str, dict] = {}
         self._pooled: dict[tuple, np.ndarray] = {}
 
@@ -210,7 +232,9 @@ class BandReader:
         return name in self.names
 
     def _open(self):
-        return open_for_read(self.path)
+        import rasterio
+
+        return rasterio.open(self.path, **({"NUM_THREADS": DECODE_THREADS} if self._blocks[3] else {}))
 
     def _index(self, names) -> list[int]:
         from hydrorisk_gis.errors import DataFileError
@@ -235,8 +259,16 @@ class BandReader:
 
         The tiles are the footprint's, else every :data:`STATS_TILE` tile of the grid. A run
         is one read: tiles of one tile row, each starting where the last ended, at most
-        :data:`READ_VALUES` values of *n_bands* bands.
+        :data:`READ_VALUES` values of *n_bands* bands and :data:`READ_BLOCK_BYTES` of the
+        file's decoded blocks (all its bands when pixel-interleaved).
         """
+        bh, bw, band_bytes, pixel, count = self._blocks
+        per_block = band_bytes * (count if pixel else max(1, n_bands))
+
+        def fits(r0, nr, c0, c1):
+            blocks = ((r0 + nr - 1) // bh - r0 // bh + 1) * ((c1 - 1) // bw - c0 // bw + 1)
+            return (c1 - c0) * nr * max(1, n_bands) <= READ_VALUES and blocks * per_block <= READ_BLOCK_BYTES
+
         r0w, r1w, c0w, c1w = window
         if self.tiles is not None:
             tiles = sorted(((t.r0, t.nr, t.c0, t.nc) for t in self.tiles), key=lambda t: (t[0], t[2]))
@@ -248,9 +280,8 @@ class BandReader:
         runs: list[list[tuple[int, int, int, int]]] = []
         for t in tiles:
             last = runs[-1][-1] if runs else None
-            cells = (t[2] + t[3] - runs[-1][0][2]) * t[1] * max(1, n_bands) if runs else 0
             if last is not None and (last[0], last[1]) == (t[0], t[1]) and last[2] + last[3] == t[2] \
-                    and cells <= READ_VALUES:
+                    and fits(t[0], t[1], runs[-1][0][2], t[2] + t[3]):
                 runs[-1].append(t)
             else:
                 runs.append([t])
@@ -279,6 +310,8 @@ class BandReader:
         """
         from rasterio.windows import Window
 
+        from hydrorisk_gis.io.rasters import gdal_cache
+
         whole = (0, self.grid.height, 0, self.grid.width)
         if stats and window not in (None, whole):
             raise ValueError("statistics are over the whole grid: give no window with them")
@@ -296,7 +329,8 @@ class BandReader:
         n_r, n_c = math.ceil((r1w - r0w) / f_rows), math.ceil((c1w - c0w) / f_cols)
         out = {n: np.full((n_r, n_c), np.nan) for n in how}
         acc = {n: _Stats() for n in todo}
-        with self._open() as src:
+        # a cache of two reads' blocks: every block is read once, so a larger one only holds blocks done with
+        with gdal_cache(2 * READ_BLOCK_BYTES / 2 ** 20), self._open() as src:
             for run in self._runs(window, len(names)):
                 a0, a1 = max(run[0][0], r0w), min(run[0][0] + run[0][1], r1w)
                 b0, b1 = max(run[0][2], c0w), min(run[-1][2] + run[-1][3], c1w)

@@ -42,17 +42,25 @@ def block_windows(src, n_bands: int, block_values: int = _BLOCK_VALUES):
             yield Window(c0, r0, min(cols, width - c0), min(rows, height - r0))
 
 
-def _cache_mb(driver, other, n_bands: int, block_values: int) -> int:
-    """GDAL cache (MiB, at least 64) for :func:`block_windows` over *driver* while *other* is read on the same windows.
+def _cache_mb(driver, other, n_bands: int, block_values: int, *, direct: bool = False, floor_mb: int = 64) -> int:
+    """GDAL cache (MiB, at least *floor_mb*) for :func:`block_windows` over *driver* while *other* is read on the same windows.
 
     It holds the blocks of *driver* one window touches (a strip of all its bands, or the
     tiles of the window) and those of *other*: for a tiled *other* the tiles one window
     meets (no two windows share them, so the cache follows the window, not the grid's
     width); for a striped one a block row, whose strips several windows share.
+    *direct*: *driver* is read with GDAL's decoding threads, which decode a window of
+    several blocks straight into the array (:func:`hydrorisk_gis.report.grids.open_for_read`):
+    the cache then holds one block of all its bands (a window of one block still goes
+    through it).
     """
     bh, bw = driver.block_shapes[0]
     size = np.dtype(driver.dtypes[0]).itemsize
-    if bw < driver.width:
+    if direct:
+        cols = min(driver.width, bw * max(1, block_values // (bh * bw * max(1, n_bands)))) if bw < driver.width \
+            else driver.width
+        need = bh * min(bw, driver.width) * driver.count * size
+    elif bw < driver.width:
         cols = min(driver.width, bw * max(1, block_values // (bh * bw * max(1, n_bands))))
         need = bh * cols * driver.count * size
     else:
@@ -65,7 +73,7 @@ def _cache_mb(driver, other, n_bands: int, block_values: int) -> int:
                                                                           * obw) * osize
     else:
         need += obh * other.width * osize
-    return max(64, int(math.ceil(1.25 * need / 2 ** 20)))
+    return max(floor_mb, int(math.ceil(1.25 * need / 2 ** 20)))
 
 
 def _narrowed(win, tiles):
@@ -108,7 +116,7 @@ def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str,
 
     from hydrorisk_gis.io.rasters import gdal_cache, open_raster
     from hydrorisk_gis.ops.aggregate import wft_class_split
-    from hydrorisk_gis.report.grids import open_for_read
+    from hydrorisk_gis.report.grids import open_for_read, pixel_interleaved
 
     for path, what in ((potential, "potential.tif"), (rain_classes, "rain_classes.tif")):
         if not Path(path).is_file():
@@ -143,7 +151,7 @@ def wft_class_split_means(potential: Path, rain_classes: Path, shares: dict[str,
     n_read = len(hp_bands) + len(mech_bands) + len(classes)
     # GDAL's decoding threads: a window of several blocks is decoded straight into the array (grids.open_for_read)
     with open_for_read(potential) as psrc, open_for_read(rain_classes) as rsrc, \
-            gdal_cache(_cache_mb(psrc, rsrc, n_read, block_values)):
+            gdal_cache(_cache_mb(psrc, rsrc, n_read, block_values, direct=pixel_interleaved(psrc), floor_mb=16)):
         present_mech = [b for b in mech_bands if b in pnames]
         for win in block_windows(psrc, n_read, block_values):
             if tiles is not None:
