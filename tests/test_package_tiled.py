@@ -206,7 +206,7 @@ def test_report_reads_over_the_footprint_equal_the_whole_grid(work, monkeypatch)
     from hydrorisk_gis.report import grids
     from hydrorisk_gis.report.grids import BandReader
 
-    monkeypatch.setattr(grids, "_STREAM_VALUES", WIDTH * 37)  # several row blocks in the whole-grid stream
+    monkeypatch.setattr(grids, "READ_VALUES", WIDTH * 37)  # several reads in the whole-grid scan
     tiles = footprint(work / "risk.tif", 1, GRID)
     whole, tiled = BandReader(work / "risk.tif"), BandReader(work / "risk.tif", tiles=tiles)
     for name in ("hydroplaning_risk", part_band("film")):
