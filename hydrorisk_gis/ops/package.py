@@ -15,6 +15,12 @@ Reads the stage files of ``results/<region>/work/`` (docs/architecture.md):
   network's own units, WGS 84 ends, H_R and its parts, exposures, rank), in SI or
   US customary units.
 
+Every grid is read over the tiles holding its data; the packaged grids are first copied in
+one pass (:func:`~hydrorisk_gis.io.geopackage.stage_layers`: each block of risk.tif and of
+each WFT raster decoded once) to uncompressed files in a temporary folder beside the
+output (:func:`staging_folder`), which the raster tables, the COGs, the segment
+statistics and the hotspots then read (:func:`staged_inputs`).
+
 ``hydrorisk package`` (:mod:`hydrorisk_gis.commands.package`) is a thin call of
 :func:`build_package`.
 """
