@@ -141,12 +141,14 @@ def _features(frame, fields: list[str], style: dict) -> dict:
     from shapely.geometry import mapping
 
     features = []
-    for i, (_, row) in enumerate(frame.iterrows()):
-        if row.geometry is None or row.geometry.is_empty:
+    # column by column (a row of a frame with geometries holds objects: the same values, without a Series a row)
+    columns = {f: frame[f].to_numpy(dtype=object) for f in fields}
+    for i, geom in enumerate(frame.geometry):
+        if geom is None or geom.is_empty:
             continue
-        props = {f: _fmt(row[f]) for f in fields}
+        props = {f: _fmt(columns[f][i]) for f in fields}
         props["_style"] = style[i]
-        features.append({"type": "Feature", "geometry": mapping(row.geometry), "properties": props})
+        features.append({"type": "Feature", "geometry": mapping(geom), "properties": props})
     return {"type": "FeatureCollection", "features": features}
 
 
