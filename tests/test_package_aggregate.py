@@ -137,6 +137,26 @@ def test_hotspots_are_four_connected_ranked_and_filtered():
         find_hotspots(hr, transform=TRANSFORM, crs=26917, threshold=0.01)
 
 
+def test_no_hotspot_says_why(caplog):
+    """No cell at the threshold, or cells at it in groups all smaller than the least area: two different lines."""
+    hr = np.zeros((6, 6))
+    hr[1, 1] = hr[4, 3] = hr[4, 4] = 0.05  # a single cell and a pair
+    with caplog.at_level("INFO", logger="hydrorisk_gis.ops.aggregate"):
+        none = find_hotspots(hr, transform=TRANSFORM, crs=26917, threshold=0.01, min_area_m2=3 * CELL ** 2,
+                             on="total")
+    assert len(none) == 0
+    assert "3 cells have H_R >= 0.01, but no 4-connected group of them covers" in caplog.text
+    assert f"the largest covers {2 * CELL ** 2:.3g} m2" in caplog.text
+    caplog.clear()
+    with caplog.at_level("INFO", logger="hydrorisk_gis.ops.aggregate"):
+        find_hotspots(hr, transform=TRANSFORM, crs=26917, threshold=0.9, on="total")
+    assert "no cell has H_R >= 0.9 (its largest value is 0.05)" in caplog.text
+    caplog.clear()
+    with caplog.at_level("INFO", logger="hydrorisk_gis.ops.aggregate"):
+        find_hotspots(hr, transform=TRANSFORM, crs=26917, threshold=0.9, on="total", quiet=True)
+    assert "no hotspot" not in caplog.text
+
+
 def test_hotspot_cause_is_the_class_carrying_most_risk():
     hr = np.zeros((3, 5))
     hr[1, :] = [0.02, 0.02, 0.02, 0.5, 0.0]

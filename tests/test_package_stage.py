@@ -154,8 +154,13 @@ def _raster_tables(path) -> dict:
                                           "'2d-gridded-coverage' ORDER BY table_name")]
         out = {n: db.execute(f'SELECT zoom_level, tile_column, tile_row, tile_data FROM "{n}" ORDER BY 1, 2, 3')
                .fetchall() for n in names}
-        out["ancillary"] = db.execute("SELECT tpudt_name, scale, offset, min, max, mean, std_dev "
-                                      "FROM gpkg_2d_gridded_tile_ancillary ORDER BY tpudt_name, tpudt_id").fetchall()
+        # each tile's ancillary row keyed by the tile's place, not by its row id: the ids follow the order GDAL
+        # flushed the tiles in, which its block cache decides (a test before this one may have resized it)
+        out["ancillary"] = [row for n in names for row in db.execute(
+            f'SELECT a.tpudt_name, t.zoom_level, t.tile_column, t.tile_row, a.scale, a.offset, a.min, a.max, a.mean, '
+            f'a.std_dev FROM gpkg_2d_gridded_tile_ancillary a JOIN "{n}" t ON t.id = a.tpudt_id '
+            f'WHERE a.tpudt_name = ? ORDER BY 2, 3, 4', (n,)).fetchall()]
+        assert len(out["ancillary"]) == db.execute("SELECT COUNT(*) FROM gpkg_2d_gridded_tile_ancillary").fetchone()[0]
     db.close()
     return out
 

@@ -335,6 +335,17 @@ def _dominant_names(dominant: np.ndarray | None, labels: np.ndarray, n_labels: i
     return out
 
 
+def log_no_hotspot(what: str, threshold: float, *, n_above: int, largest_group_m2: float, min_area_m2: float,
+                   largest: float) -> None:
+    """Say why there is no hotspot: no cell reaches the threshold, or no group of those that do is large enough."""
+    if n_above:
+        log.info("no hotspot: %d cells have %s >= %g, but no 4-connected group of them covers %g m2 (the largest "
+                 "covers %.3g m2); lower package.hotspot_min_area_m2 to map them", n_above, what, threshold,
+                 min_area_m2, largest_group_m2)
+    else:
+        log.info("no hotspot: no cell has %s >= %g (its largest value is %.3g)", what, threshold, largest)
+
+
 def find_hotspots(hr: np.ndarray, *, transform, crs, threshold: float | None = None,
                   hr_parts: dict[str, np.ndarray] | None = None, on: str = "film", min_area_m2: float = 0.0,
                   dominant_rain_class: np.ndarray | None = None,
@@ -342,7 +353,8 @@ def find_hotspots(hr: np.ndarray, *, transform, crs, threshold: float | None = N
                   rain_class_names: list[str] | None = None,
                   vehicle_class_names: list[str] | None = None,
                   station_m: np.ndarray | None = None, segment_id_grid: np.ndarray | None = None,
-                  min_pm_g: np.ndarray | None = None, segments=None, origin: tuple[int, int] = (0, 0)):
+                  min_pm_g: np.ndarray | None = None, segments=None, origin: tuple[int, int] = (0, 0),
+                  quiet: bool = False):
     """Polygons of contiguous cells where the film part of H_R (or the total) reaches a threshold.
 
     Cells are grouped by 4-connectivity (edge neighbours; cells touching only at a
@@ -392,6 +404,8 @@ def find_hotspots(hr: np.ndarray, *, transform, crs, threshold: float | None = N
         the grid's own transform and integer cell offsets, so a hotspot found in a window
         has the same coordinates, to the bit, as found in the whole grid.
 
+    quiet : bool
+        Do not log why there is no hotspot (the caller says it: tiled_hotspots).
     Returns
     -------
     geopandas.GeoDataFrame
@@ -429,9 +443,11 @@ def find_hotspots(hr: np.ndarray, *, transform, crs, threshold: float | None = N
     mask = np.isfinite(chosen) & (chosen >= threshold)
     four = ndimage.generate_binary_structure(2, 1)
     labels, n = ndimage.label(mask, structure=four)
+    largest_group_m2 = 0.0
     if n:
         index = np.arange(1, n + 1)
         counts = np.bincount(labels.ravel(), minlength=n + 1)[1:]
+        largest_group_m2 = float(counts.max()) * cell_area_m2
         keep = counts * cell_area_m2 >= float(min_area_m2)
         if not keep.all():
             relabel = np.zeros(n + 1, dtype=np.int32)
@@ -445,8 +461,10 @@ def find_hotspots(hr: np.ndarray, *, transform, crs, threshold: float | None = N
                "station_from_m", "station_to_m", "segment_id", "road_id", "lane_index", "direction", "min_pm_g",
                "peak_x", "peak_y"]
     if n == 0:
-        largest = float(np.nanmax(chosen)) if np.isfinite(chosen).any() else float("nan")
-        log.info("no hotspot: no cell has %s >= %g (its largest value is %.3g)", what, threshold, largest)
+        if not quiet:
+            log_no_hotspot(what, threshold, n_above=int(mask.sum()), largest_group_m2=largest_group_m2,
+                           min_area_m2=float(min_area_m2),
+                           largest=float(np.nanmax(chosen)) if np.isfinite(chosen).any() else float("nan"))
         empty = gpd.GeoDataFrame({c: pd.Series([], dtype=object if c in text_columns else float) for c in columns},
                                  geometry=gpd.GeoSeries([], crs=crs), crs=crs)
         return empty

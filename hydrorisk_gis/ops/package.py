@@ -519,7 +519,8 @@ def hotspot_cells(data: PackageInputs, key: str, *, threshold: float, quantile: 
     return used, (largest if np.isfinite(largest) else float("nan")), above
 
 
-def tiled_hotspots(data: PackageInputs, *, above: np.ndarray, threshold: float, on: str, min_area_m2: float):
+def tiled_hotspots(data: PackageInputs, *, above: np.ndarray, threshold: float, on: str, min_area_m2: float,
+                   largest: float = float("nan")):
     """:func:`hydrorisk_gis.ops.aggregate.find_hotspots` on the cells *above* the threshold, one window per hotspot.
 
     *above* holds the sorted flat indices (row · width + col) of the cells where the
@@ -528,12 +529,14 @@ def tiled_hotspots(data: PackageInputs, *, above: np.ndarray, threshold: float, 
     found in the window of its bounding box (the other regions' cells masked out), and
     the hotspots are ranked together (:func:`~hydrorisk_gis.ops.aggregate.rank_hotspot_frame`):
     the same table and polygons as on the whole grid, with memory that follows the
-    hotspots, not the grid's box.
+    hotspots, not the grid's box. Without a hotspot the log says why (no cell at the
+    threshold — *largest* is then the chosen part's largest value — or no group of them
+    as large as *min_area_m2*).
     """
     import pandas as pd
     from rasterio.windows import Window
 
-    from hydrorisk_gis.ops.aggregate import cell_components, find_hotspots, rank_hotspot_frame
+    from hydrorisk_gis.ops.aggregate import cell_components, find_hotspots, log_no_hotspot, rank_hotspot_frame
 
     grid = data.grid
     width = grid.width
@@ -543,17 +546,18 @@ def tiled_hotspots(data: PackageInputs, *, above: np.ndarray, threshold: float, 
                 if k in data.bands}
     chosen_key = parts_keys["film"] if on == "film" else "hydroplaning_risk"
 
-    def call(arrays, origin):
+    def call(arrays, origin, quiet=False):
         return find_hotspots(arrays["hydroplaning_risk"], transform=grid.transform, crs=grid.crs, threshold=threshold,
                              hr_parts={m: arrays[k] for m, k in parts_keys.items()}, on=on, min_area_m2=min_area_m2,
                              dominant_rain_class=arrays.get("dominant_rain_class"),
                              dominant_vehicle_class=arrays.get("dominant_vehicle_class"),
                              rain_class_names=data.dominant_rain_names, vehicle_class_names=data.vehicle_names,
                              station_m=arrays.get("station_m"), segment_id_grid=arrays["segment_id"],
-                             min_pm_g=arrays.get("min_pm_g"), segments=data.segments, origin=origin)
+                             min_pm_g=arrays.get("min_pm_g"), segments=data.segments, origin=origin, quiet=quiet)
 
     labels = cell_components(above, width)
     frames = []
+    largest_group = 0  # cells of the largest 4-connected group at or above the threshold
     if labels.size:
         rows, cols = above // width, above % width
         starts = np.flatnonzero(np.r_[True, np.diff(np.sort(labels)) != 0])
@@ -562,6 +566,7 @@ def tiled_hotspots(data: PackageInputs, *, above: np.ndarray, threshold: float, 
             for k, s0 in enumerate(starts):
                 s1 = starts[k + 1] if k + 1 < len(starts) else labels.size
                 members = by_label[s0:s1]
+                largest_group = max(largest_group, int(members.size))
                 if members.size * cell_area_m2 < float(min_area_m2):
                     continue
                 r0, r1 = int(rows[members].min()), int(rows[members].max()) + 1
@@ -575,9 +580,12 @@ def tiled_hotspots(data: PackageInputs, *, above: np.ndarray, threshold: float, 
                 frames.append(call(arrays, (r0, c0)))
     frames = [f for f in frames if len(f)]
     if not frames:
+        log_no_hotspot("the film part of H_R" if on == "film" else "H_R", threshold, n_above=int(above.size),
+                       largest_group_m2=largest_group * cell_area_m2, min_area_m2=float(min_area_m2),
+                       largest=largest)
         nothing = {key: np.full((1, 1), np.nan) for key in ["hydroplaning_risk", *parts_keys.values(), "segment_id",
                                                             *optional]}
-        return call(nothing, (0, 0))
+        return call(nothing, (0, 0), quiet=True)
     merged = pd.concat(frames, ignore_index=True)
     for column in ("mechanism", "rain_class", "vehicle_class", "cause", "road_id"):
         # the dtype find_hotspots infers from the whole list (one frame of None alone would make it object)
@@ -846,7 +854,7 @@ def _build_package(work, *, cleanup, output, rasters_dir, tables_dir, config_pat
     seg_stats = segment_statistics_from_cells(data.segments, segment_cell_batches(data),
                                               cell_area_m2=grid.resolution_m ** 2, rank_by=rank_by)
     hotspots = tiled_hotspots(data, above=above, threshold=threshold_used, on=hotspot_on,
-                              min_area_m2=hotspot_min_area_m2)
+                              min_area_m2=hotspot_min_area_m2, largest=chosen_max)
     del above
     part_text = "the film part of H_R" if hotspot_on == "film" else "H_R"
     if len(hotspots) == 0 and chosen_max < threshold_used:
