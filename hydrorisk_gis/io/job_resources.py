@@ -86,7 +86,8 @@ RULE_MEMORY: dict[str, RuleMemory] = {
                                        "627 / 1065 / 2887 MB before)"),
     "fleet": RuleMemory(100, 0, 0, "34 / 9 MB"),
     "route": RuleMemory(250, 5, 80, "262 / 326 MB (1024-cell tiles, 2 workers); 341 MB at 17.2 M (14 Dec)"),
-    "mannings_n": RuleMemory(200, 0, 0, "185 MB at 5.19 M (18 Dec, windows of 4 M cells; 955 MB at 20.7 M before)"),
+    "mannings_n": RuleMemory(200, 1, 0, "185 MB at 5.19 M (18 Dec, windows of 4 M cells; 955 MB at 20.7 M before); "
+                                        "300 MB at 130 M (a 4 km 45° road's box, 64 MiB cache; 739 MB without)"),
     # kinematic and dynamic WFT are tiled: flat in the grid (286-291 MB kinematic, 310-316 MB
     # dynamic at 1-16.8 M cells, 512-cell tiles, 2 workers; one 2048-cell tile ~ 1.15 GB)
     "wft": RuleMemory(250, 0, 220, "bench_wft.py, bench_dynamic.py --memory (14 Dec)"),
@@ -103,10 +104,10 @@ RULE_MEMORY: dict[str, RuleMemory] = {
                                   "a few blocks; 1875 MB at 5.19 M before)"),
     # package reads the lanes' tiles only (ops.package.lane_tiles) and caps GDAL's cache (64 MiB): 269 MB
     # on the 1 km diagonal demo (8.46 M box cells; 1623 MB before, whole grids), 17 Dec 2026
-    "package": RuleMemory(330, 7, 0, "321 / 354 / 385 MB at 1.30 / 5.19 / 20.7 M (18 Dec, segment batches, "
-                                     "streamed hotspots; 357 / 845 MB before); 269 MB on the 1 km diagonal"),
-    "figures": RuleMemory(350, 7, 0, "358 / 388 / 477 MB at 1.30 / 5.19 / 20.7 M (18 Dec, tiles; the HTML map "
-                                     "grows with the segments drawn); 480 / 894 MB at 1.30 / 5.19 M before"),
+    "package": RuleMemory(330, 9, 0, "311-318 / 372 MB at 1.30 / 5.19 M (18 Dec, layers staged once); "
+                                     "321 / 354 / 385 MB at 1.30 / 5.19 / 20.7 M before; 269 MB on the 1 km diagonal"),
+    "figures": RuleMemory(365, 17, 0, "384 / 449 MB at 1.30 / 5.19 M (18 Dec, blocks read once, GDAL's decoding "
+                                      "threads; 358 / 388 / 477 MB at 1.30 / 5.19 / 20.7 M before them)"),
     # split runs (split:): the plan and a part's network read the network's lines only; the
     # merge holds the region's grid only for the GeoPackage's raster tables (as the package)
     "split": RuleMemory(300, 0, 0, "reads the network's lines only"),

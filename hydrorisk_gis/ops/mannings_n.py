@@ -49,7 +49,7 @@ from rasterio.windows import Window
 
 from hydrorisk_gis.errors import DataFileError, InvalidArgumentError
 from hydrorisk_gis.io.atomic import atomic_output
-from hydrorisk_gis.io.rasters import GridSpec, gtiff_profile, open_raster
+from hydrorisk_gis.io.rasters import GridSpec, gdal_cache, gtiff_profile, open_raster
 from hydrorisk_gis.kernels.roughness import (DEFAULT_MANNINGS_N, DERIVED_MANNINGS_N, FDOT_MANNINGS_N,  # noqa: F401
                                              FDOT_MTD_MM, default_mannings_n)
 
@@ -124,7 +124,9 @@ def write_mannings_n_raster(operating_path, out_path, *, mannings_n_by_code: dic
         band = names.index("surface_code") + 1
         grid = GridSpec(src.transform, src.crs, src.width, src.height)
         profile = gtiff_profile(grid, 1, dtype="float32", nodata=float("nan"))
-        with atomic_output(out_path) as tmp, rasterio.open(tmp, "w", **profile) as dst:
+        # GDAL's default cache (5 % of the RAM) would keep the written blocks of a wide grid: 690 MB on a
+        # 4 km 45° road's 130 M-cell box (18 Dec 2026); a window's blocks are written once, in order
+        with atomic_output(out_path) as tmp, gdal_cache(64), rasterio.open(tmp, "w", **profile) as dst:
             dst.set_band_description(1, MANNINGS_N_BAND)
             dst.set_band_unit(1, "s/m^(1/3)")
             rows = min(int(block_rows), max(1, WINDOW_CELLS // min(grid.width, 256)))
