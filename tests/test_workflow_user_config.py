@@ -73,10 +73,12 @@ def test_memory_model_is_monotone_and_rounded():
         assert a % 100 == 0 and b % 100 == 0 and b > a, rule
     # risk holds bounded tiles and a cache of a few blocks: flat in the grid (400 MB at 5.19 and 20.7 M cells)
     assert mem_mb("risk", grid=small) == mem_mb("risk", grid=large)
-    # the tiled kinematic solve does not grow with the grid beyond one tile, but does with the tile and workers
+    # the tiled kinematic solve grows little with the grid (5 bytes a cell of bookkeeping: 1083 MB on a 130 M-cell
+    # box, 18 Dec), mostly with the tile and the workers
     square = GridSize(4096, 4096)
-    assert mem_mb("wft", grid=square, tile_size=512, threads=2) == mem_mb("wft", grid=GridSize(2048, 2048),
-                                                                           tile_size=512, threads=2)
+    assert 0 <= mem_mb("wft", grid=square, tile_size=512, threads=2) - mem_mb("wft", grid=GridSize(2048, 2048),
+                                                                               tile_size=512, threads=2) <= 100
+    assert mem_mb("wft", grid=GridSize(11400, 11400), tile_size=1024, threads=1) >= 1083
     assert mem_mb("wft", grid=square, tile_size=2048, threads=2) > mem_mb("wft", grid=square, tile_size=512, threads=2)
     assert mem_mb("wft", grid=square, tile_size=512, threads=4) > mem_mb("wft", grid=square, tile_size=512, threads=2)
     assert mem_mb("wft", grid=large, solver="hybrid") > mem_mb("wft", grid=large, solver="kinematic")

@@ -90,14 +90,17 @@ RULE_MEMORY: dict[str, RuleMemory] = {
                                         "300 MB at 130 M (a 4 km 45° road's box, 64 MiB cache; 739 MB without)"),
     # kinematic and dynamic WFT are tiled: flat in the grid (286-291 MB kinematic, 310-316 MB
     # dynamic at 1-16.8 M cells, 512-cell tiles, 2 workers; one 2048-cell tile ~ 1.15 GB)
-    "wft": RuleMemory(250, 0, 220, "bench_wft.py, bench_dynamic.py --memory (14 Dec)"),
+    # ... but not flat in a very large box: 1083 MB on the unsplit 4 km 45° road (130 M box cells, 1024-cell tiles,
+    # 18 Dec 2026), the routing's per-grid bookkeeping (scratch windows, tile perimeters): 5 bytes a box cell
+    "wft": RuleMemory(250, 5, 220, "bench_wft.py, bench_dynamic.py --memory (14 Dec); 1083 MB at 130 M (18 Dec)"),
     # hybrid (and the empirical solvers, not measured) also grow with the grid
     "wft_hybrid": RuleMemory(250, 170, 220, "hybrid: 356 / 1032 MB; 1609, 2391 MB at 8.64, 17.2 M (14 Dec)"),
     # rain_classes computes the road footprint's cells only (the --like surface's valid cells), tile by tile:
     # 227 / 226 MB at 0.80 / 3.24 M footprint cells of 8.46 / 133 M (1 / 4 km 45° roads, 17 Dec 2026; 463 MB at
     # 1 km before, whole grid): flat, so 60 bytes per footprint cell is an upper envelope
-    "rain_classes": RuleMemory(380, 5, 0, "227 / 226 MB at 0.80 / 3.24 M footprint cells (17 Dec, footprint "
-                                          "tiles); 398 MB at 5.19 M (18 Dec, whole blocks; 1253 MB at 20.7 M before)"),
+    "rain_classes": RuleMemory(380, 6, 0, "227 / 226 MB at 0.80 / 3.24 M footprint cells (17 Dec, footprint "
+                                          "tiles); 398 MB at 5.19 M (18 Dec, whole blocks; 1253 MB at 20.7 M before); "
+                                          "1062 MB at 130 M box cells (the unsplit 4 km 45° road, 18 Dec)"),
     "potential": RuleMemory(580, 6, 0, "594 / 597 / 701 MB at 1.30 / 5.19 / 20.7 M (18 Dec, Snakemake benchmark; "
                                        "tiles written block by block; 930 / 1554 MB at 1.30 / 5.19 M before)"),
     "risk": RuleMemory(420, 0, 0, "398 MB at 5.19 M (time -v), 400 MB at 20.7 M (18 Dec, tiles and a cache of "
