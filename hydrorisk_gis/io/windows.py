@@ -183,7 +183,7 @@ class WindowWriter:
         tmp = self._ctx.__enter__()
         # fast deflate (level 1: twice as fast as the default 6, files ~1 % larger),
         # compressed on all cores; band-interleaved so that bands are written one by one
-        options = dict(GTIFF_OPTIONS, NUM_THREADS="ALL_CPUS", ZLEVEL=1, INTERLEAVE="BAND")
+        options = dict(GTIFF_OPTIONS, NUM_THREADS="ALL_CPUS", ZLEVEL=1, INTERLEAVE="BAND", SPARSE_OK="TRUE")
         block = 256 if self.tile_size % 256 == 0 else (self.tile_size if self.tile_size % 16 == 0 else 256)
         block = min(block, MAX_BLOCK)
         if self.grid.width < block and self.grid.height < block:  # else tiled: strips of a long thin

@@ -385,7 +385,11 @@ def write_routing(routing: Routing, path, *, workers: int = 1, nodata: float = -
     with gdal_cache(GDAL_CACHE_MB):
         with WindowWriter(path, routing.grid, ROUTING_BANDS, nodata=nodata, tile_size=routing.tile_size,
                           units=units, tags=routing.tags()) as writer:
-            map_tiles(lambda t: writer.write(t.window, routing.read(t)), grid.tiles(), workers=workers)
+            tiles = grid.tiles()
+            blank = getattr(routing.scratch, "blank", None)
+            if blank is not None and blank[0] == routing.tile_size:  # tiles with no domain cell: left out of the
+                tiles = [t for t in tiles if not blank[1][t.i, t.j]]  # sparse file, where they read as nodata
+            map_tiles(lambda t: writer.write(t.window, routing.read(t)), tiles, workers=workers)
     return Path(path)
 
 
