@@ -220,8 +220,10 @@ def _route_passes(surface: SurfaceInput, grid: TileGrid, dx: float, scratch: Scr
             raise DataFileError(f"SURFACE '{surface.path}' holds infinite heights (the first at row {t.r0 + i}, "
                                 f"column {t.c0 + j}); mark them as nodata or rebuild it with hydrorisk surface")
         z[~domain] = np.nan
-        z_arr.write(t.r0, t.c0, z)
-        return PerimeterStore.perimeter_of(z), int(np.isfinite(z).sum())
+        n = int(np.isfinite(z).sum())
+        if n:  # a tile without a domain cell is declared blank below (Scratch.set_blank): its reads give NaN
+            z_arr.write(t.r0, t.c0, z)
+        return PerimeterStore.perimeter_of(z), n
 
     loaded = map_tiles(load, grid.tiles(), workers=workers)
     cells = 0
