@@ -12,15 +12,16 @@ For one vehicle class and one WFT class, every cell n, every Gauss–Hermite spe
 4. PM, the exact signed distance from (A_brk,s, A_y) to the ellipse of semi-axes μ_x + tan θs and
    μ_y + tan θb (seed Eq. 5; the same compiled distance as
    :func:`hydrorisk_gis.kernels.margin.performance_margin`);
-5. H_P = 1/(1 + (PM/α)^(−4αβ)) for PM > 0, 1 otherwise (seed Eq. 8, evaluated as in
-   :func:`hydrorisk_gis.kernels.potential.hydroplaning_potential`);
+5. H_P = 1/(1 + (PM/α)^k), k = −4αβ, for PM > 0, 1 otherwise (seed Eq. 8; a whole k — 4 for
+   the paper's α = 0.2 g, β = −5 /g — by repeated products, else through e^(k·ln(PM/α)));
 
 and H_P of the cell is Σ_j w_j H_P,j (nodes of zero weight skipped), capped at 1.
 
 The vectorised kernels named above are the reference (each tested against the paper
-and the standards); this module evaluates the same formulas, in the same order of
-operations, per cell inside one numba loop instead of ~400 numpy passes over the tile
-(``tests/test_spread_kernel.py`` holds it to them within a few ulp). It releases the GIL,
+and the standards); this module evaluates the same formulas per cell inside one numba
+loop instead of ~400 numpy passes over the tile — friction, A_y and PM in the same order
+of operations (the same bits), Eq. 8 in the form above, which needs no logarithm for a
+whole k (``tests/test_spread_kernel.py`` holds it to them within a few ulp). It releases the GIL,
 so tiles run side by side on the threaded scheduler.
 """
 
@@ -39,21 +40,13 @@ _G_M_S2 = 9.80665  # = kernels.units.STANDARD_GRAVITY_M_S2 (asserted in the test
 _COMPILED = {}
 _LOCK = threading.Lock()
 _signed_distance = None  # the compiled scalar distance of kernels.margin, bound on first use
-
-
-def _log_add_exp0(t):
-    """log(1 + e^t) as numpy's logaddexp(0, t): t + log1p(e^−t) for t > 0, log1p(e^t) for t < 0."""
-    if t == 0.0:
-        return math.log(2.0)
-    if t > 0.0:
-        return t + math.log1p(math.exp(-t))
-    if t < 0.0:
-        return math.log1p(math.exp(t))
-    return t  # NaN
+#: Eq. 8's exponent k = −4αβ is applied by repeated products when it is a whole number up to this
+MAX_PRODUCT_EXPONENT = 16
 
 
 def _spread_sum(mean_speed, wft, f60, mpd, mu_dry, v_p, curvature, tan_grade, tan_cross,
-                offsets, weights, a_brk, eta_x, eta_y, exponent, log_alpha, surface_wet, slip, wet_grip_max,
+                offsets, weights, a_brk, eta_x, eta_y, exponent, int_exponent, alpha, log_alpha, surface_wet, slip,
+                wet_grip_max,
                 use_table, mu_x_nodes, mu_y_nodes, centre, keep_nodes,
                 h_p, pm_nodes, pm_centre, hp_centre, mu_x_centre, mu_y_centre, a_y_centre):
     n_cells = mean_speed.shape[0]
@@ -102,7 +95,16 @@ def _spread_sum(mean_speed, wft, f60, mpd, mu_dry, v_p, curvature, tan_grade, ta
                 if math.isnan(pm):
                     hp = math.nan
                 elif pm > 0.0:
-                    hp = math.exp(-_log_add_exp0(exponent * (math.log(pm) - log_alpha)))
+                    # Eq. 8, 1 / (1 + (PM/α)^k): an integer k (4 for α = 0.2 g, β = −5 /g) by products, no
+                    # logarithm; else (PM/α)^k = e^(k·(ln PM − ln α)), which may overflow to inf: H_P = 0
+                    if int_exponent > 0:
+                        r = pm / alpha
+                        power = 1.0
+                        for _ in range(int_exponent):
+                            power *= r
+                        hp = 1.0 / (1.0 + power)
+                    else:
+                        hp = 1.0 / (1.0 + math.exp(exponent * (math.log(pm) - log_alpha)))
                 else:
                     hp = 1.0
                 if weights[j] != 0.0:
@@ -130,9 +132,8 @@ def _kernel():
 
                 from hydrorisk_gis.kernels.margin import compiled_signed_distance
 
-                global _signed_distance, _log_add_exp0
+                global _signed_distance
                 _signed_distance = compiled_signed_distance()
-                _log_add_exp0 = njit(cache=True, nogil=True)(_log_add_exp0)
                 _COMPILED["sum"] = njit(cache=True, nogil=True)(_spread_sum)
     return _COMPILED["sum"]
 
@@ -233,6 +234,8 @@ def potential_over_speeds(mean_speed_kmh, wft_mm, *, curvature_1_m, tan_grade, t
                               hint="largest film above the texture (mm) treated as wet grip, default 0.5"))
     eta_x = float(check_range("eta_x", eta_x, lower=0.0, hint="vehicle factor, 1 = tire friction as is"))
     eta_y = float(check_range("eta_y", eta_y, lower=0.0, hint="vehicle factor, 1 = tire friction as is"))
+    k = -4.0 * alpha * beta  # Eq. 8's exponent, > 0
+    k_int = int(k) if k == math.floor(k) and k <= MAX_PRODUCT_EXPONENT else 0
     if centre is None:
         zero = np.flatnonzero(offsets == 0.0)
         centre = int(zero[0]) if zero.size else -1
@@ -242,7 +245,7 @@ def potential_over_speeds(mean_speed_kmh, wft_mm, *, curvature_1_m, tan_grade, t
     nodes_out = np.empty((n_s, n_j, n)) if pm_nodes else np.empty((1, 1, 1))
     if n:
         _kernel()(speed, wft, f60_c, mpd_c, mu_dry_c, v_p_c, kappa, grade, cross, offsets, weights, a_brk,
-                  eta_x, eta_y, -4.0 * alpha * beta, math.log(alpha), bool(surface_wet), slip, limit,
+                  eta_x, eta_y, k, k_int, alpha, math.log(alpha), bool(surface_wet), slip, limit,
                   use_table, mu_x_n, mu_y_n, int(centre), bool(pm_nodes),
                   out["h_p"], nodes_out, out["pm_g"], out["h_p_mean_speed"], out["mu_x"], out["mu_y"], out["a_y_g"])
     if pm_nodes:
