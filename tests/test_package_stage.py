@@ -171,7 +171,7 @@ def test_package_rasters_equal_those_of_the_per_layer_reader(work, tmp_path):
     out = tmp_path / "new"
     build_package(work, output=out / "risk.gpkg", region="t", timestamp="2024-01-01T00:00:00Z",
                   hotspot_threshold=0.01)
-    assert not list(out.glob(".*.stage")) and not list(out.glob(".*partial*"))  # the staging folder removed
+    assert not list(out.glob(".*.stage_*")) and not list(out.glob(".*partial*"))  # the staging folder removed
     data, _, layers = _sources(work)
     assert all(isinstance(layer.values, BandSource) and not layer.values.staged for layer in layers)
     ref = tmp_path / "ref"
@@ -234,8 +234,15 @@ def test_the_staging_folder_goes_whatever_ends_the_run(work, tmp_path, monkeypat
     left; a folder a killed run left is removed first."""
     import hydrorisk_gis.io.geopackage as geopackage
 
+    import subprocess
+    import sys
+
+    from hydrorisk_gis.io.atomic import host_name
+
     out = tmp_path / "out"
-    stale = out / ".risk.killed.stage"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True,
+                          check=True).stdout.strip()  # the pid of a process that has ended
+    stale = out / f".risk.stage_{host_name()}_{dead}_x1"
     stale.mkdir(parents=True)
     (stale / "hydroplaning_risk.tif").write_bytes(b"left by SIGKILL")
     seen = []
@@ -254,7 +261,7 @@ def test_the_staging_folder_goes_whatever_ends_the_run(work, tmp_path, monkeypat
 
 def test_staging_folder_beside_the_output(tmp_path):
     with staging_folder(tmp_path / "a" / "risk.gpkg") as folder:
-        assert folder.parent == tmp_path / "a" and folder.name.startswith(".risk.") and folder.is_dir()
+        assert folder.parent == tmp_path / "a" and folder.name.startswith(".risk.stage_") and folder.is_dir()
         (folder / "x.tif").write_bytes(b"x")
     assert not folder.exists()
 

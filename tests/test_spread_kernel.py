@@ -62,20 +62,21 @@ def _reference(c, offsets, weights, a_brk, *, alpha, beta, eta_x, eta_y, surface
     return np.minimum(h_p, 1.0), pm_nodes
 
 
+@pytest.mark.parametrize("alpha, beta", [(0.2, -5.0), (0.3, -4.1), (0.5, -10.0)])  # k = 4, 4.92, 20 (e^(k ln r))
 @pytest.mark.parametrize("surface_wet", [False, True])
 @pytest.mark.parametrize("nodes", [1, 4, 7])
-def test_compiled_chain_equals_the_vectorised_kernels(surface_wet, nodes):
+def test_compiled_chain_equals_the_vectorised_kernels(surface_wet, nodes, alpha, beta):
     c = _cells(3000)
     offsets, weights = speed_quadrature(8.0, nodes=nodes)
     if not np.any(offsets == 0.0):  # as evaluate_cells: an even rule gets the mean with weight 0
         offsets, weights = np.append(offsets, 0.0), np.append(weights, 0.0)
     a_brk = np.array([0.0, 0.3, 0.8])
-    opts = {"alpha": 0.2, "beta": -5.0, "eta_x": 0.9, "eta_y": 0.75, "surface_wet": surface_wet, "slip": 0.15,
+    opts = {"alpha": alpha, "beta": beta, "eta_x": 0.9, "eta_y": 0.75, "surface_wet": surface_wet, "slip": 0.15,
             "limit": 0.5}
     want_hp, want_pm = _reference(c, offsets, weights, a_brk, **opts)
     got = potential_over_speeds(c["speed"], c["wft"], curvature_1_m=c["curvature"], tan_grade=c["tan_grade"],
                                 tan_cross=c["tan_cross"], offsets_kmh=offsets, weights=weights, a_brk_g=a_brk,
-                                alpha=0.2, beta=-5.0, f60=c["f60"], mpd_mm=c["mpd"], mu_dry=c["mu_dry"],
+                                alpha=alpha, beta=beta, f60=c["f60"], mpd_mm=c["mpd"], mu_dry=c["mu_dry"],
                                 v_p_kmh=c["v_p"], eta_x=0.9, eta_y=0.75, surface_wet=surface_wet,
                                 peak_slip_ratio=0.15, wet_grip_max_mm=0.5, pm_nodes=True)
     np.testing.assert_allclose(got["pm_nodes_g"], want_pm, rtol=1e-13, atol=1e-15)
@@ -91,7 +92,7 @@ def test_compiled_chain_equals_the_vectorised_kernels(surface_wet, nodes):
     np.testing.assert_allclose(got["mu_x"], 0.9 * mu, rtol=1e-14)
     np.testing.assert_allclose(got["mu_y"], 0.75 * mu, rtol=1e-14)
     np.testing.assert_allclose(got["h_p_mean_speed"],
-                               k.hydroplaning_potential(want_pm[:, centre], alpha=0.2, beta=-5.0), rtol=1e-13,
+                               k.hydroplaning_potential(want_pm[:, centre], alpha=alpha, beta=beta), rtol=1e-13,
                                atol=1e-15)
     # the mechanisms are all there: dry or wet grip, film with lift, a degenerate envelope (H_P = 1)
     assert np.nanmin(got["pm_nodes_g"]) <= 0 and np.nanmax(got["h_p"]) == 1.0 and np.nanmin(got["h_p"]) < 0.05
@@ -155,7 +156,7 @@ def test_threads_give_the_same_numbers():
 @pytest.mark.parametrize("change, message", [
     ({"alpha": 0.0}, "alpha"), ({"beta": 1.0}, "beta"), ({"weights": [0.5, 0.6]}, "weights"),
     ({"v_p_kmh": [0.0]}, "v_p_kmh"), ({"mpd_mm": [-1.0]}, "mpd_mm"), ({"peak_slip_ratio": 0.0}, "peak_slip_ratio"),
-    ({"offsets_kmh": [0.0, 1.0, 2.0]}, "weights"),
+    ({"offsets_kmh": [0.0, 1.0, 2.0]}, "weights"), ({"centre": 2}, "centre node"),
 ])
 def test_bad_arguments_say_which(change, message):
     kw = dict(curvature_1_m=[0.0], tan_grade=[0.0], tan_cross=[0.0], offsets_kmh=[-5.0, 5.0], weights=[0.5, 0.5],

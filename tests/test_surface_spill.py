@@ -17,6 +17,7 @@ import pytest
 
 from conftest import write_geotiff
 from hydrorisk_gis.demo.scan import write_points
+from hydrorisk_gis.io.atomic import host_name
 from hydrorisk_gis.io.grid import working_grid
 from hydrorisk_gis.ops import surface_run
 from hydrorisk_gis.ops.surface_run import SpilledPoints, footprint_tile_keys, median_of_histogram, run_surface
@@ -282,8 +283,8 @@ def test_a_killed_runs_spill_folder_is_removed_by_the_next_run(site, tmp_path):
     out = tmp_path / "rerun"
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True).stdout.strip()  # a pid that no longer runs
-    stale = out / f"{surface_run.SPILL_PREFIX}{surface_run._host()}_{dead}_x1"
-    live = out / f"{surface_run.SPILL_PREFIX}{surface_run._host()}_{os.getpid()}_x2"  # a run still going
+    stale = out / f"{surface_run.SPILL_PREFIX}{host_name()}_{dead}_x1"
+    live = out / f"{surface_run.SPILL_PREFIX}{host_name()}_{os.getpid()}_x2"  # a run still going
     other = out / f"{surface_run.SPILL_PREFIX}otherhost_{dead}_x3"  # another node's: its pid means nothing here
     for folder in (stale, live, other):
         (folder / "deep").mkdir(parents=True)

@@ -203,3 +203,43 @@ def sha256_of(path: str | os.PathLike) -> str:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def host_name() -> str:
+    """This host's name, as a file-name field (letters, digits, ``-`` and ``.``)."""
+    import socket
+
+    return "".join(ch if ch.isalnum() or ch in "-." else "-" for ch in socket.gethostname()) or "host"
+
+
+def remove_dead_run_folders(parent: str | os.PathLike, prefix: str) -> None:
+    """Remove the folders ``<prefix><host>_<pid>_<random>`` in *parent* of runs on this host whose
+    process is gone (a SIGKILL skips the clean-up); a live run's folder, or one of another host, stays."""
+    host = host_name()
+    for folder in Path(parent).glob(f"{glob.escape(prefix)}*"):
+        fields = folder.name[len(prefix):].rsplit("_", 2)
+        if len(fields) != 3 or fields[0] != host or not fields[1].isdigit():
+            continue
+        try:
+            os.kill(int(fields[1]), 0)
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except PermissionError:  # a live process of another user
+            pass
+
+
+@contextlib.contextmanager
+def run_folder(parent: str | os.PathLike, prefix: str):
+    """A private temporary folder ``<prefix><host>_<pid>_<random>`` in *parent*, removed on exit.
+
+    Removed whatever ends the block (an error, or SIGTERM, which the CLI turns into
+    SystemExit); the folders with *prefix* that killed runs on this host left are removed
+    first (:func:`remove_dead_run_folders`), never a live run's.
+    """
+    parent = Path(parent)
+    remove_dead_run_folders(parent, prefix)
+    folder = Path(tempfile.mkdtemp(prefix=f"{prefix}{host_name()}_{os.getpid()}_", dir=parent))
+    try:
+        yield folder
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)

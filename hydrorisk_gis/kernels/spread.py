@@ -139,9 +139,9 @@ def _kernel():
 
 
 def _cells(name, value, n, **bounds):
-    arr = np.ascontiguousarray(np.broadcast_to(check_range(name, value, allow_nan=True, **bounds), (n,)),
-                               dtype=np.float64)
-    return arr
+    """*value* checked and broadcast to (n,): contiguous, writable float64 (one compiled signature for all)."""
+    return np.require(np.broadcast_to(check_range(name, value, allow_nan=True, **bounds), (n,)), dtype=np.float64,
+                      requirements=["C", "W"])
 
 
 def potential_over_speeds(mean_speed_kmh, wft_mm, *, curvature_1_m, tan_grade, tan_cross, offsets_kmh, weights,
@@ -239,6 +239,8 @@ def potential_over_speeds(mean_speed_kmh, wft_mm, *, curvature_1_m, tan_grade, t
     if centre is None:
         zero = np.flatnonzero(offsets == 0.0)
         centre = int(zero[0]) if zero.size else -1
+    if not -1 <= int(centre) < n_j:
+        raise InvalidArgumentError(f"centre node {centre} is not one of the {n_j} speed nodes (0-{n_j - 1}, or -1)")
     out = {"h_p": np.empty((n_s, n)), "pm_g": np.full((n_s, n), np.nan), "h_p_mean_speed": np.full((n_s, n), np.nan),
            "mu_x": np.full(n, np.nan), "mu_y": np.full(n, np.nan), "a_y_g": np.full(n, np.nan)}
     # PM at every node only when asked (S x J x N doubles: 128 MB for a tile of a million cells)

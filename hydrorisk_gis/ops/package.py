@@ -29,14 +29,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import glob
 import json
 import logging
 import os
 import platform
-import shutil
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -625,22 +622,18 @@ def band_sources(data: PackageInputs, *, lanes: list | None = None, tiles: dict 
 
 @contextlib.contextmanager
 def staging_folder(output: str | os.PathLike):
-    """A temporary folder beside *output* (``.<stem>.<random>.stage``) for the staged layers, removed on exit.
+    """A temporary folder beside *output* (``.<stem>.stage_<host>_<pid>_<random>``) for the staged layers.
 
-    Removed whatever ends the block (an error, or SIGTERM, which the CLI turns into
-    SystemExit); the folders a killed run left (SIGKILL) are removed first.
+    :func:`hydrorisk_gis.io.atomic.run_folder`: removed whatever ends the block (an error,
+    or SIGTERM, which the CLI turns into SystemExit); the folders killed runs on this host
+    left (SIGKILL) are removed first, never a live run's.
     """
-    from hydrorisk_gis.io.atomic import ensure_writable_dir
+    from hydrorisk_gis.io.atomic import ensure_writable_dir, run_folder
 
     output = Path(output)
     ensure_writable_dir(output.parent, what=f"folder of output '{output.name}'")
-    for stale in output.parent.glob(f".{glob.escape(output.stem)}.*.stage"):
-        shutil.rmtree(stale, ignore_errors=True)
-    folder = Path(tempfile.mkdtemp(prefix=f".{output.stem}.", suffix=".stage", dir=output.parent))
-    try:
+    with run_folder(output.parent, f".{output.stem}.stage_") as folder:
         yield folder
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
 
 
 def staged_inputs(data: PackageInputs, layers: list, staged: list, tiles: dict) -> PackageInputs:

@@ -11,9 +11,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
@@ -166,8 +163,9 @@ def run_surface(*, dem_paths, scan_paths=(), scan_crs=None, scan_classes=None, s
     if fp is not None:
         # the scan points binned by tile on disk beside the outputs; removed at the end, also on an error
         # (and on SIGTERM: cli.main turns it into SystemExit); what a SIGKILLed run left is removed here
-        _remove_dead_spills(Path(outdir))
-        with tempfile.TemporaryDirectory(prefix=f"{SPILL_PREFIX}{_host()}_{os.getpid()}_", dir=outdir) as spill_dir:
+        from hydrorisk_gis.io.atomic import run_folder
+
+        with run_folder(outdir, SPILL_PREFIX) as spill_dir:
             return _run_surface_tiles(
                 fp, t0, spill_dir, dem_paths=dem_paths, scan_paths=scan_paths, scan_crs=scan_crs,
                 scan_classes=scan_classes, scan_dimension=scan_dimension, scan_statistic=scan_statistic,
@@ -292,28 +290,6 @@ def run_surface(*, dem_paths, scan_paths=(), scan_crs=None, scan_classes=None, s
 
 #: Name prefix of the surface stage's spill folder: ``<prefix><host>_<pid>_<random>``.
 SPILL_PREFIX = ".surface_spill_"
-
-
-def _host() -> str:
-    import socket
-
-    return "".join(ch if ch.isalnum() or ch in "-." else "-" for ch in socket.gethostname()) or "host"
-
-
-def _remove_dead_spills(outdir: Path) -> None:
-    """Remove the spill folders in *outdir* of runs on this host whose process is gone (a SIGKILL
-    skips the clean-up); a live run's folder, or one of another host, is left alone."""
-    host = _host()
-    for folder in outdir.glob(f"{SPILL_PREFIX}*"):
-        fields = folder.name[len(SPILL_PREFIX):].rsplit("_", 2)
-        if len(fields) != 3 or fields[0] != host or not fields[1].isdigit():
-            continue
-        try:
-            os.kill(int(fields[1]), 0)
-        except ProcessLookupError:
-            shutil.rmtree(folder, ignore_errors=True)
-        except PermissionError:  # a live process of another user
-            pass
 
 
 def road_footprint(grid, *, buffer_m, half_width_m=15.0, network=None, network_layer=None, polygons=None,

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hydrorisk_gis.io.rasters import DECODE_THREADS  # noqa: F401 (GDAL's decoding threads of one read)
 from hydrorisk_gis.ops.package import FOOTPRINT_TILE
 
 #: Values (cells × bands) one read holds at most: 2**20, 8 MiB as float64, whatever the grid's size.
@@ -48,10 +49,6 @@ READ_VALUES = 1 << 20
 #: quarter of the report's GDAL cache (report.build.GDAL_CACHE_MB), so that a read GDAL makes band after
 #: band through its cache (no decoding threads) finds each block there after decoding it once.
 READ_BLOCK_BYTES = 8 << 20
-#: GDAL decoding threads of one read (open option ``NUM_THREADS``). With a thread pool GDAL (3.6 on)
-#: decodes a read over more than one block straight into the array (the GTiff driver's multi-threaded
-#: read), without the block cache; two threads, the cores of the machine the stage is sized for.
-DECODE_THREADS = 2
 #: An axis with fewer cells than this is not pooled (a long, narrow grid keeps its width).
 MIN_AXIS_CELLS = 512
 #: Tile edge (cells) of :meth:`BandReader.stats` over a whole grid: the footprint's tile, so that both
